@@ -16,6 +16,8 @@
   <depend>sensor_msgs</depend>
   <depend>diagnostic_msgs</depend>
   <depend>rosgraph_msgs</depend>
+  <depend>rcl_interfaces</depend>
+  <depend>builtin_interfaces</depend>
   <depend>event_camera_msgs</depend>
   <depend>evlc_msgs</depend>
 

@@ -1,5 +1,6 @@
 """ament_python package evlc_ros: `colcon build` on a robot, `pip install -e .` in the venv."""
 
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -8,14 +9,24 @@ PACKAGE = 'evlc_ros'
 
 # One console script per ROS node (`ros2 run evlc_ros <node>`) and per command-line tool.
 NODES: list[str] = [
+    'container = evlc_ros.nodes.container:main',
     'decoder = evlc_ros.nodes.decoder:main',
     'event_publisher = evlc_ros.nodes.event_publisher:main',
+    'integration_msg_node = evlc_ros.nodes.integration_msg_node:main',
     'landmark = evlc_ros.nodes.landmark:main',
+    'led_communication_node = evlc_ros.nodes.led_communication_node:main',
+    'policy_swap = evlc_ros.nodes.policy_swap:main',
+    'policypi = evlc_ros.nodes.policypi:main',
     'replay = evlc_ros.nodes.replay:main',
+    'step_clock = evlc_ros.nodes.step_clock:main',
+    'turntable = evlc_ros.nodes.turntable:main',
     'usb_cam = evlc_ros.nodes.usb_cam:main',
+    'world = evlc_ros.nodes.world:main',
 ]
 TOOLS: list[str] = [
+    'evlc-bringup = evlc_ros.cli.bringup:main',
     'evlc-decode = evlc_ros.cli.decode:main',
+    'evlc-demo = evlc_ros.cli.demo:main',
     'evlc-encode = evlc_ros.cli.encode:main',
     'evlc-events = evlc_ros.cli.events:main',
     'evlc-record = evlc_ros.cli.record:main',
@@ -32,7 +43,11 @@ setup(
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/launch', glob('launch/*.py')),
         (f'share/{PACKAGE}/config', glob('config/*.yaml')),
-        (f'share/{PACKAGE}/policies', glob('policies/*')),
+        (f'share/{PACKAGE}/config/bringup', glob('config/bringup/*.yaml')),
+        (f'share/{PACKAGE}/config/robots', glob('config/robots/*.yaml')),
+        (f'share/{PACKAGE}/config/train', glob('config/train/*.yaml')),
+        (f'share/{PACKAGE}/policies', [p for p in glob('policies/*') if os.path.isfile(p)]),
+        (f'share/{PACKAGE}/policies/ablations', glob('policies/ablations/*')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -4,8 +4,8 @@
 
 Starts usb_cam (RGB), event_publisher (Metavision camera), decoder and landmark in the
 robot's namespace, with parameters from config/<robot>.yaml when that file exists. The
-acting and decision nodes (led_communication_node, turntable, integration_msg_node,
-policypi) come with their issues. Without apt ROS, the in-repo bring-up does the same.
+whole graph (acting and decision nodes too) is robots.launch.py; without apt ROS,
+evlc-bringup does the same.
 """
 
 import os

@@ -62,6 +62,15 @@ class M5StickLink:
         """Whether the port is open."""
         return self._port is not None
 
+    def fileno(self) -> int | None:
+        """The open port's file descriptor (None when closed or a URL without one)."""
+        if self._port is None:
+            return None
+        try:
+            return int(self._port.fileno())
+        except (AttributeError, OSError, ValueError):  # loop:// and other URL handlers
+            return None
+
     def open(self) -> bool:
         """Open the port if it is closed and the backoff allows; True when open."""
         if self._port is not None:

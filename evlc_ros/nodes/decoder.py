@@ -34,6 +34,10 @@ from evlc_ros.ros.params import ParamBinding, param
 EVENTS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT
 )
+#: With ``events_reliable``: for the simulated world's lockstep runs, where nothing may be lost.
+RELIABLE_EVENTS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE
+)
 
 
 @dataclass(frozen=True)
@@ -61,6 +65,15 @@ class DecoderNodeConfig:
                                        max_value=60.0)  # fmt: skip
     debug_window_ms: float = param(20.0, 'events shown in the debug image, milliseconds',
                                    min_value=1.0, max_value=1000.0)  # fmt: skip
+    events_reliable: bool = param(
+        False, 'subscribe the events reliable (the simulated world) instead of best effort '
+        '(a camera driver)', read_only=True,
+    )  # fmt: skip
+    progress_period_ms: float = param(
+        10.0, 'publish vlc/frames at least this often in event time, as a progress mark '
+        '(0: only when frames are decoded or an empty packet marks time)', min_value=0.0,
+        max_value=10_000.0,
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         if self.require_auth and not self.key_file:
@@ -77,6 +90,7 @@ class DecoderNode(Node):
         self._evt3: Evt3Decoder | None = None
         self._link = self._make_decoder(self._params.config)
         self._last_seq: int | None = None
+        self._progress_ns = -1  # event time (ROS ns) of the last vlc/frames message
         self._stats: Counter[str] = Counter()
         self._last_error = ''
         self._frame_id = ''
@@ -85,7 +99,8 @@ class DecoderNode(Node):
         self._rate: deque[tuple[float, int]] = deque(maxlen=50)
         self._pub = self.create_publisher(DecodedFrameArray, 'vlc/frames', 100)
         self._debug_pub = self.create_publisher(Image, 'vlc/debug_image', 2)
-        self.create_subscription(EventPacket, 'event_camera/events', self._on_packet, EVENTS_QOS)
+        qos = RELIABLE_EVENTS_QOS if self._params.config.events_reliable else EVENTS_QOS
+        self.create_subscription(EventPacket, 'event_camera/events', self._on_packet, qos)
         self.create_subscription(CameraInfo, 'event_camera/camera_info', self._on_info, 10)
         self._debug_timer = None
         self._set_debug_timer(self._params.config)
@@ -164,13 +179,20 @@ class DecoderNode(Node):
         frames = self._link.feed(events, t_end_us=self._evt3.last_time) if events.size else []
         if self._debug_timer is not None and events.size:
             self._keep_for_debug(events)
-        if frames:
+        # How far the events go, in ROS time: the packet's stamp is its first event's time.
+        stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        if events.size:
+            stamp_ns += (int(events['t'][-1]) - int(events['t'][0])) * 1000
+        period_ns = int(self._params.config.progress_period_ms * 1e6)
+        due = events.size == 0 or (period_ns > 0 and stamp_ns - self._progress_ns >= period_ns)
+        if frames or due:
             st['frames'] += len(frames)
             out = DecodedFrameArray()
-            out.header.stamp = msg.header.stamp
+            out.header.stamp.sec, out.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
             out.header.frame_id = msg.header.frame_id
             out.frames = [decoded_to_msg(f) for f in frames]
             self._pub.publish(out)
+            self._progress_ns = max(self._progress_ns, stamp_ns)
             self._recent_frames.extend(frames)
 
     def _error(self, text: str) -> None:

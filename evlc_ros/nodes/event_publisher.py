@@ -6,7 +6,13 @@ Publishes ``event_camera/events`` (event_camera_msgs/EventPacket, best effort, k
 (evlc_ros.hw.event_source): ``metavision`` (a live camera through the Metavision SDK, when its
 Python module is installed), ``raw`` (an EVT 3.0 ``.raw`` file, cut by the
 ``event_message_*_threshold`` values and paced by sensor time at ``playback_rate``) and ``bag``
-(the EventPacket topic of a rosbag2, packets as recorded, paced by recording time). ``seq``
+(the EventPacket topic of a rosbag2, packets as recorded, paced by recording time) and ``sim``
+(robot ``sim_robot``'s event camera in the simulated world: on every WINDOW request of
+``world_topic`` it simulates that interval with evlc_ros.world.eventcam, cuts the events into
+packets of ``event_message_time_threshold`` stamped with their first event's world time, and
+ends the window with an empty packet stamped at its end, the time mark the decoder passes on;
+the events are then published reliable, which best-effort subscribers take as best effort,
+so that a lockstep run loses nothing; docs/world.md). ``seq``
 counts the packets this node sent. A worker thread streams; the executor serves parameters and
 diagnostics. A source that fails is reported and the node stays up: set ``from_file`` again
 (or to another recording) to restart it.
@@ -20,12 +26,16 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from builtin_interfaces.msg import Time
 from event_camera_msgs.msg import EventPacket
+from evlc_msgs.msg import WorldState as WorldStateMsg
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo
 
+from evlc_ros.events.evt3 import Evt3Encoder
+from evlc_ros.events.types import EVENT_DTYPE
 from evlc_ros.hw.calibration import Calibration, load_calibration
 from evlc_ros.hw.event_source import (
     BagSource,
@@ -36,6 +46,7 @@ from evlc_ros.hw.event_source import (
     RawFileSource,
     SourceError,
 )
+from evlc_ros.ros.convert import world_state_from_msg
 from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
@@ -43,6 +54,12 @@ from evlc_ros.ros.params import ParamBinding, param
 #: metavision_driver's QoS of the events topic.
 EVENTS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)  # fmt: skip
+#: The sim backend's: reliable, so a lockstep run loses no packet (best-effort subscribers
+#: still match it and get best-effort delivery).
+SIM_EVENTS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )  # fmt: skip
 INFO_QOS = QoSProfile(
@@ -55,8 +72,10 @@ INFO_QOS = QoSProfile(
 class EventPublisherConfig:
     """Parameters of the event_publisher node (metavision_driver's names where they apply)."""
 
-    backend: str = param('raw', 'event source: metavision (live camera), raw (.raw file), bag',
-                         choices=('metavision', 'raw', 'bag'), read_only=True)  # fmt: skip
+    backend: str = param(
+        'raw', 'event source: metavision (live camera), raw (.raw file), bag, sim (the world)',
+        choices=('metavision', 'raw', 'bag', 'sim'), read_only=True,
+    )  # fmt: skip
     from_file: str = param('', 'recording to play: EVT 3.0 .raw (raw) or rosbag2 folder (bag)')
     bag_topic: str = param('', 'EventPacket topic of the bag (empty: its only one)')
     playback_rate: float = param(
@@ -104,6 +123,14 @@ class EventPublisherConfig:
         read_only=True,
     )  # fmt: skip
 
+    sim_robot: int = param(1, 'sim: the robot (1..N) whose camera this is', min_value=1,
+                           max_value=65535, read_only=True)  # fmt: skip
+    world_topic: str = param('/world/state', 'sim: the world state topic', read_only=True)
+    sim_background_rate_hz: float = param(
+        -1.0, 'sim: background events per pixel per second (< 0: the world camera default)',
+        min_value=-1.0, max_value=1000.0, read_only=True,
+    )  # fmt: skip
+
     def __post_init__(self) -> None:
         if len(self.roi) % 4:
             raise ValueError('roi needs x, y, width, height per window')
@@ -117,7 +144,8 @@ class EventPublisherNode(Node):
         self._params = ParamBinding(self, EventPublisherConfig, self._on_change, self._check)
         cfg = self._params.config
         self._calibration = load_calibration(cfg.camerainfo_url)
-        self._pub = self.create_publisher(EventPacket, 'event_camera/events', EVENTS_QOS)
+        qos = SIM_EVENTS_QOS if cfg.backend == 'sim' else EVENTS_QOS
+        self._pub = self.create_publisher(EventPacket, 'event_camera/events', qos)
         self._info_pub = self.create_publisher(CameraInfo, 'event_camera/camera_info', INFO_QOS)
         self._seq = 0
         self._bytes = 0
@@ -129,6 +157,7 @@ class EventPublisherNode(Node):
         self._sent: deque[tuple[float, int]] = deque(maxlen=200)
         self._stop = threading.Event()
         self._worker: threading.Thread | None = None
+        self._sim: Any = None
         self._start(cfg)
         self.create_timer(1.0, self._publish_info)
         self._diag = Diagnostics(self, self._report)
@@ -164,6 +193,10 @@ class EventPublisherNode(Node):
         return RawFileSource(cfg.from_file, time_us, size, cfg.width, cfg.height)
 
     def _start(self, cfg: EventPublisherConfig) -> None:
+        if cfg.backend == 'sim':
+            if self._sim is None:
+                self._start_sim(cfg)
+            return
         if self._worker is not None:
             self._stop.set()
             self._worker.join()
@@ -240,6 +273,59 @@ class EventPublisherNode(Node):
                 self._seq += 1
                 self._bytes += len(pkt.payload)
                 self._sent.append((time.monotonic(), len(pkt.payload)))
+
+    # -- the simulated world ----------------------------------------------------------------
+    def _start_sim(self, cfg: EventPublisherConfig) -> None:
+        from evlc_ros.world.eventcam import SimEventCamera
+
+        kw: dict[str, Any] = {}
+        if cfg.sim_background_rate_hz >= 0:
+            kw['background_rate_hz'] = cfg.sim_background_rate_hz
+        self._sim = SimEventCamera(cfg.sim_robot, **kw)
+        self._sim_encoder = Evt3Encoder(self._sim.width, self._sim.height)
+        self._geometry = (self._sim.width, self._sim.height)
+        if self._calibration is None:
+            self._calibration = self._sim.calibration()
+        self.create_subscription(WorldStateMsg, cfg.world_topic, self._on_world, 10)
+        self._state = 'streaming'
+        self._publish_info()
+
+    def _on_world(self, msg: WorldStateMsg) -> None:
+        if msg.phase != WorldStateMsg.WINDOW:
+            return
+        state = world_state_from_msg(msg)
+        try:
+            events = self._sim.simulate(state)
+        except Exception as exc:  # a bad world message must not stop the camera
+            self._last_error = f'simulation failed: {exc}'
+            self.get_logger().error(self._last_error)
+            events = np.zeros(0, EVENT_DTYPE)
+        cfg = self._params.config
+        slot_us = max(1, round(cfg.event_message_time_threshold * 1e6))
+        t0_us = state.t_ns // 1000
+        if events.size:
+            # One packet per time slot of the window, stamped with its first event's time.
+            slots = (events['t'] - t0_us) // slot_us
+            cuts = np.flatnonzero(np.diff(slots)) + 1
+            for part in np.split(events, cuts):
+                self._publish_packet(self._sim_encoder.encode(part), int(part['t'][0]) * 1000)
+        self._publish_packet(b'', state.end_ns)  # the time mark: events up to here are out
+
+    def _publish_packet(self, payload: bytes, stamp_ns: int) -> None:
+        msg = EventPacket()
+        msg.header.stamp = Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+        msg.header.frame_id = self._params.config.frame_id
+        msg.width, msg.height = self._geometry
+        msg.seq = self._seq
+        msg.time_base = 0
+        msg.encoding = 'evt3'
+        msg.is_bigendian = False
+        msg.events = payload
+        self._pub.publish(msg)
+        with self._lock:
+            self._seq += 1
+            self._bytes += len(payload)
+            self._sent.append((time.monotonic(), len(payload)))
 
     # -- camera info ------------------------------------------------------------------------
     def _publish_info(self) -> None:

@@ -61,6 +61,10 @@ class LandmarkNodeConfig:
                            min_value=64, max_value=8192)  # fmt: skip
     hfov_deg: float = param(60.0, 'horizontal field of view for bearings without camera_info',
                             min_value=1.0, max_value=179.0)  # fmt: skip
+    image_reliable: bool = param(
+        False, 'subscribe image_raw reliable, keep last 10 (the simulated world, where each '
+        'step has one frame) instead of best effort, keep last 2', read_only=True,
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         for name in ('red_hue', 'green_hue', 'blue_hue'):
@@ -91,7 +95,8 @@ class LandmarkNode(Node):
         self._last_error = ''
         self._pub = self.create_publisher(LandmarkArray, 'landmarks', 10)
         self._debug_pub = self.create_publisher(Image, 'landmark/debug_image', 2)
-        self.create_subscription(Image, 'image_raw', self._on_image, IMAGE_QOS)
+        qos = 10 if self._params.config.image_reliable else IMAGE_QOS
+        self.create_subscription(Image, 'image_raw', self._on_image, qos)
         self.create_subscription(CameraInfo, 'camera_info', self._on_info, 10)
         self._diag = Diagnostics(self, self._report)
 

@@ -3,7 +3,9 @@
 A bridge with the parameter and topic names of the ROS 2 ``usb_cam`` package, so launch
 files and remappings carry over. Backends (evlc_ros.hw.camera, parameter ``backend``):
 ``v4l2`` (``video_device`` through OpenCV), ``file`` (a video file or image folder,
-``file_path``) and ``bag`` (a ``sensor_msgs/Image`` topic of a rosbag2). Frames are published
+``file_path``), ``bag`` (a ``sensor_msgs/Image`` topic of a rosbag2) and ``sim`` (robot
+``sim_robot``'s view of the simulated world, rendered by evlc_ros.world.rgbcam on every
+SENSE request of ``world_topic`` and stamped with its time; docs/world.md). Frames are published
 at ``framerate`` in the pixel format's encoding, resized to ``image_width`` x
 ``image_height``, with the calibration of ``camera_info_url`` (ROS camera_calibration YAML;
 uncalibrated when empty) on ``camera_info`` stamped like the image. Both topics are
@@ -17,6 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+from evlc_msgs.msg import WorldState as WorldStateMsg
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
@@ -31,6 +35,7 @@ from evlc_ros.hw.camera import (
     V4L2Camera,
     convert,
 )
+from evlc_ros.ros.convert import world_state_from_msg
 from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics
 from evlc_ros.ros.image import image_to_numpy, numpy_to_image
 from evlc_ros.ros.node import run_node
@@ -53,8 +58,8 @@ class UsbCamConfig:
     camera_name: str = param('default_cam', 'camera name (as in the calibration file)')
     camera_info_url: str = param('', 'calibration YAML, file:// or package:// (empty: none)')
     frame_id: str = param('default_cam', 'header frame_id of image_raw and camera_info')
-    backend: str = param('v4l2', 'frame source: v4l2, file (video or image folder), bag',
-                         choices=('v4l2', 'file', 'bag'), read_only=True)  # fmt: skip
+    backend: str = param('v4l2', 'frame source: v4l2, file (video or image folder), bag, sim',
+                         choices=('v4l2', 'file', 'bag', 'sim'), read_only=True)  # fmt: skip
     file_path: str = param('', 'video file, image folder (file) or rosbag2 (bag)',
                            read_only=True)  # fmt: skip
     bag_topic: str = param('', 'Image topic of the bag (empty: its only one)', read_only=True)
@@ -63,6 +68,11 @@ class UsbCamConfig:
                                    min_value=0.01, max_value=60.0, read_only=True)  # fmt: skip
     reconnect_max_s: float = param(8.0, 'longest wait between retries, s', min_value=0.01,
                                    max_value=600.0, read_only=True)  # fmt: skip
+    sim_robot: int = param(1, 'sim: the robot (1..N) whose camera this is', min_value=1,
+                           max_value=65535, read_only=True)  # fmt: skip
+    world_topic: str = param('/world/state', 'sim: the world state topic', read_only=True)
+    hfov_deg: float = param(80.0, 'sim: horizontal field of view, degrees', min_value=1.0,
+                            max_value=179.0, read_only=True)  # fmt: skip
 
 
 class UsbCamNode(Node):
@@ -75,14 +85,26 @@ class UsbCamNode(Node):
         self._calibration = load_calibration(cfg.camera_info_url)
         self._warn_calibration(cfg)
         self._encoding = PIXEL_FORMATS[cfg.pixel_format][1]
-        self._camera = ReconnectingCamera(self._make_source(cfg), cfg.reconnect_min_s,
-                                          cfg.reconnect_max_s)  # fmt: skip
         self._frames = 0
         self._pub = self.create_publisher(Image, 'image_raw', 10)
         self._info_pub = self.create_publisher(CameraInfo, 'camera_info', 10)
         self._was_connected = False
-        self.create_timer(1.0 / cfg.framerate, self._grab)
-        self._diag = Diagnostics(self, self._report, hardware_id=self._camera.source.name)
+        self._sim: Any = None
+        if cfg.backend == 'sim':
+            from evlc_ros.world.rgbcam import SimRgbCamera
+
+            self._sim = SimRgbCamera(cfg.sim_robot, cfg.image_width, cfg.image_height,
+                                     cfg.hfov_deg)  # fmt: skip
+            if self._calibration is None:
+                self._calibration = self._sim.calibration()
+            self.create_subscription(WorldStateMsg, cfg.world_topic, self._on_world, 10)
+            hardware_id = f'sim robot {cfg.sim_robot}'
+        else:
+            self._camera = ReconnectingCamera(self._make_source(cfg), cfg.reconnect_min_s,
+                                              cfg.reconnect_max_s)  # fmt: skip
+            self.create_timer(1.0 / cfg.framerate, self._grab)
+            hardware_id = self._camera.source.name
+        self._diag = Diagnostics(self, self._report, hardware_id=hardware_id)
 
     def _make_source(self, cfg: UsbCamConfig) -> FrameSource:
         if cfg.backend == 'v4l2':
@@ -142,6 +164,19 @@ class UsbCamNode(Node):
         self._info_pub.publish(self._info(stamp, frame.image.shape[1], frame.image.shape[0]))
         self._frames += 1
 
+    def _on_world(self, msg: WorldStateMsg) -> None:
+        if msg.phase != WorldStateMsg.SENSE:
+            return
+        state = world_state_from_msg(msg)
+        rng = np.random.default_rng([state.seed, state.episode, state.step, self._sim.robot])
+        image = self._sim.render(state, rng)
+        out = numpy_to_image(image, 'rgb8')
+        out.header.stamp = msg.header.stamp
+        out.header.frame_id = self._params.config.frame_id
+        self._pub.publish(out)
+        self._info_pub.publish(self._info(msg.header.stamp, image.shape[1], image.shape[0]))
+        self._frames += 1
+
     def _info(self, stamp: Any, width: int, height: int) -> CameraInfo:
         cal = self._calibration or Calibration(width, height)
         info = CameraInfo()
@@ -156,6 +191,8 @@ class UsbCamNode(Node):
         return info
 
     def _report(self) -> tuple[bytes, str, dict[str, object]]:
+        if self._sim is not None:
+            return OK, f'simulated, {self._frames} frames', {'frames': self._frames}
         cam = self._camera
         values: dict[str, object] = {
             'state': cam.state,

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
@@ -28,6 +29,11 @@ def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # A signal that lands while the executor builds its wait set shuts the context first:
+        # that is a normal stop; anything else is not.
+        if rclpy.ok():
+            raise
     except ValueError as exc:  # a parameter refused at start-up
         print(f'{getattr(make, "__name__", "node")}: {exc}', flush=True)
         return 1

@@ -21,6 +21,12 @@ static size_t g_line_len = 0;
 static hw_timer_t* g_timer = nullptr;
 static evlc::EdgePlayer* g_player = nullptr;
 static uint64_t g_play_t0 = 0;
+// A TX that arrives while a frame plays waits here for the current frame's next rising edge,
+// which becomes the new frame's SYNC start: receivers see a whole last symbol, then the SYNC.
+static uint8_t g_pending[evlc::kMaxFrameBytes];
+static size_t g_pending_len = 0;
+static uint32_t g_pending_period_us = 100, g_pending_pulse_us = 100;
+static volatile bool g_has_pending = false;
 
 static void set_leds(bool on) {
   for (int pin : kLedPins) digitalWrite(pin, on ? HIGH : LOW);
@@ -45,6 +51,17 @@ static void IRAM_ATTR on_timer() {
     g_player->next(&t, &level);  // rise at 0: already played as the last rise
     g_player->next(&t, &level);  // its fall: already played
     g_player->next(&t, &level);  // the end of SYNC
+  }
+  if (level && g_has_pending) {
+    // Switch at this rising edge: the new frame's first rise is due when this one was.
+    g_play_t0 += t;
+    memcpy(g_frame, g_pending, g_pending_len);
+    g_frame_len = g_pending_len;
+    g_period_us = g_pending_period_us;
+    g_pulse_us = g_pending_pulse_us;
+    g_has_pending = false;
+    *g_player = evlc::EdgePlayer(g_frame, g_frame_len, g_period_us, g_pulse_us);
+    g_player->next(&t, &level);  // its first rise, at 0
   }
   g_next_t = g_play_t0 + t;
   g_next_level = level;
@@ -73,7 +90,8 @@ static void handle(char* line) {
       reply(msg.seq, "NAK", why);
       return;
     }
-    const size_t n = evlc::unhex(hex, strlen(hex), g_frame, sizeof g_frame);
+    uint8_t frame[evlc::kMaxFrameBytes];
+    const size_t n = evlc::unhex(hex, strlen(hex), frame, sizeof frame);
     if (!n) {
       char why[40];
       snprintf(why, sizeof why, "%s,bad frame", seq);
@@ -81,6 +99,17 @@ static void handle(char* line) {
       return;
     }
     noInterrupts();
+    if (g_playing && g_player) {  // the timer switches at the current frame's next rise
+      memcpy(g_pending, frame, n);
+      g_pending_len = n;
+      g_pending_period_us = period;
+      g_pending_pulse_us = pulse;
+      g_has_pending = true;
+      interrupts();
+      reply(msg.seq, "ACK", seq);
+      return;
+    }
+    memcpy(g_frame, frame, n);
     g_frame_len = n;
     g_period_us = period;
     g_pulse_us = pulse;
@@ -97,6 +126,7 @@ static void handle(char* line) {
     timerAlarmEnable(g_timer);
   } else if (!strcmp(msg.verb, "OFF")) {
     g_playing = false;
+    g_has_pending = false;
     set_leds(false);
   } else if (!strcmp(msg.verb, "HELLO")) {
     reply(0, "STATE", g_playing ? "1,1,0" : "1,0,0");

@@ -3,6 +3,7 @@ project(evlc_msgs)
 
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 
 # Every .msg in msg/ is an interface: adding a file is all it takes.
@@ -11,7 +12,7 @@ list(SORT _msg_files)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   ${_msg_files}
-  DEPENDENCIES std_msgs
+  DEPENDENCIES builtin_interfaces std_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -18,6 +18,13 @@ NODES = {
     'decoder': ('evlc_ros.nodes.decoder', 'DecoderNodeConfig'),
     'landmark': ('evlc_ros.nodes.landmark', 'LandmarkNodeConfig'),
     'replay': ('evlc_ros.nodes.replay', 'ReplayConfig'),
+    'turntable': ('evlc_ros.nodes.turntable', 'TurntableConfig'),
+    'led_communication_node': ('evlc_ros.nodes.led_communication_node', 'LedCommunicationConfig'),
+    'integration_msg_node': ('evlc_ros.nodes.integration_msg_node', 'IntegrationConfig'),
+    'policypi': ('evlc_ros.nodes.policypi', 'PolicyPiConfig'),
+    'world': ('evlc_ros.nodes.world', 'WorldNodeConfig'),
+    'step_clock': ('evlc_ros.nodes.step_clock', 'StepClockConfig'),
+    'policy_swap': ('evlc_ros.nodes.policy_swap', 'PolicySwapConfig'),
 }
 
 

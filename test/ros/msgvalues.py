@@ -74,6 +74,8 @@ def _read_node(store: Any, node: tuple[Any, Any], value: Any) -> Any:
     if kind == Nodetype.BASE:
         if args[0] == 'float32':
             return float(np.float32(value))
+        if args[0] == 'float64':
+            return float(value)
         if args[0] == 'bool':
             return bool(value)
         if args[0] == 'string':

@@ -1,0 +1,47 @@
+# evlc-bringup --backend sim: parameters of every robot's nodes (ROS 2 params-file format,
+# keyed by node name). {robot} is the robot's number, {device_dir} the world's pty folder,
+# {mode}, {seed}, {base_period_us} and {use_sim_time} come from the command line.
+# config/robots/robot<n>.yaml overrides per robot.
+/**:
+  ros__parameters:
+    use_sim_time: '{use_sim_time}'
+usb_cam:
+  ros__parameters:
+    backend: sim
+    sim_robot: '{robot}'
+    frame_id: 'robot{robot}/camera'
+    camera_name: 'robot{robot}_rgb'
+landmark:
+  ros__parameters:
+    hfov_deg: 80.0
+    image_reliable: true
+event_publisher:
+  ros__parameters:
+    backend: sim
+    sim_robot: '{robot}'
+    frame_id: 'robot{robot}/event_camera'
+decoder:
+  ros__parameters:
+    events_reliable: true
+    base_period_us: '{base_period_us}'
+    debug_image_rate_hz: 0.0
+led_communication_node:
+  ros__parameters:
+    robot_id: '{robot}'
+    mode: '{mode}'
+    port: '{device_dir}/robot{robot}/m5stick'
+    base_period_us: '{base_period_us}'
+    free_run_after_s: 0.0  # the world's /step drives every frame
+turntable:
+  ros__parameters:
+    backend: serial
+    port: '{device_dir}/robot{robot}/servo'
+integration_msg_node:
+  ros__parameters:
+    robot_id: '{robot}'
+    mode: '{mode}'
+    seed: '{seed}'
+policypi:
+  ros__parameters:
+    robot_id: '{robot}'
+    mode: '{mode}'

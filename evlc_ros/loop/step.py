@@ -1,0 +1,162 @@
+"""The one definition of a step's timing and of robot numbering (docs/loop.md).
+
+ROS-free. A step runs turn -> sense -> identify window -> exchange window -> integrate ->
+decide, the same on a robot in real time and in the simulated world's lockstep mode. The
+clock master (the world, or a robot fleet's step clock) computes :class:`Phases` from a
+:class:`StepTiming` and publishes them on ``/step``; every node reads the phase times from
+that message, so no node needs the timing configuration itself.
+
+Times are integer nanoseconds (ROS time) so that phase boundaries compare exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from evlc_ros.link.frame import CRC_BYTES, SWING_BYTES
+from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US, MAX_UNITS, SYMBOLS_PER_BYTE
+
+NS_PER_S = 1_000_000_000
+NS_PER_US = 1_000
+
+#: Bytes of the longest frame the robots send: version/flags 1, sender 1, seq 2, swing 4,
+#: CRC 4 (docs/protocol.md); an authenticated frame adds a 4-byte MAC.
+SWING_FRAME_BYTES = 1 + 1 + 2 + SWING_BYTES + CRC_BYTES
+#: The turn limit per step, degrees (docs/swing.md).
+MAX_TURN_DEG = 30.0
+#: Added to the turn phase (see StepTiming.turn_ns).
+SETTLE_NS = 1_000_000
+
+
+def worst_frame_us(base_period_us: int, frame_bytes: int = SWING_FRAME_BYTES) -> int:
+    """Upper bound on one frame's air time: every symbol at its longest (5p) plus the sync."""
+    units = frame_bytes * SYMBOLS_PER_BYTE * (MAX_UNITS - 1) + MAX_UNITS
+    return units * base_period_us
+
+
+@dataclass(frozen=True, slots=True)
+class StepTiming:
+    """How long each phase of a step lasts.
+
+    Attributes:
+        base_period_us: LED line-code base period p.
+        servo_speed_dps: the turntable's speed limit; the turn phase lasts a full
+            ``MAX_TURN_DEG`` turn at it.
+        latency_s: allowance per window for the host -> M5Stick -> LED start latency (real
+            time) and the decoder's last-edge settle.
+        window_s: length of each of the two windows; 0: one worst-case frame plus
+            ``latency_s`` (the LEDs start the new frame when it arrives, so one play fits).
+        decide_s: real time only: allowance after the exchange window for decode,
+            integrate and decide before the next step starts.
+        frame_bytes: the longest frame sent (``SWING_FRAME_BYTES``; + 4 with a MAC).
+    """
+
+    base_period_us: int = DEFAULT_BASE_PERIOD_US
+    servo_speed_dps: float = 300.0
+    latency_s: float = 0.005
+    window_s: float = 0.0
+    decide_s: float = 0.025
+    frame_bytes: int = SWING_FRAME_BYTES
+
+    def __post_init__(self) -> None:
+        if self.base_period_us <= 0:
+            raise ValueError(f'base_period_us must be > 0, got {self.base_period_us}')
+        if self.servo_speed_dps <= 0:
+            raise ValueError(f'servo_speed_dps must be > 0, got {self.servo_speed_dps}')
+        if min(self.latency_s, self.window_s, self.decide_s) < 0:
+            raise ValueError('latency_s, window_s and decide_s must be >= 0')
+        if 0 < self.window_s * 1e6 < worst_frame_us(self.base_period_us, self.frame_bytes):
+            raise ValueError(
+                f'window_s {self.window_s} is shorter than one frame '
+                f'({worst_frame_us(self.base_period_us, self.frame_bytes) / 1e6:.4f} s at '
+                f'{self.base_period_us} us): no frame would fit'
+            )
+
+    @property
+    def turn_ns(self) -> int:
+        """Length of the turn phase: a full turn plus ``SETTLE_NS``.
+
+        The margin lets a turn a hair over 30 degrees (an angle computed in float32) end
+        inside the phase.
+        """
+        return math.ceil(MAX_TURN_DEG / self.servo_speed_dps * NS_PER_S) + SETTLE_NS
+
+    @property
+    def window_ns(self) -> int:
+        """Length of each window."""
+        if self.window_s > 0:
+            return round(self.window_s * NS_PER_S)
+        return worst_frame_us(self.base_period_us, self.frame_bytes) * NS_PER_US + round(
+            self.latency_s * NS_PER_S
+        )
+
+    @property
+    def period_ns(self) -> int:
+        """Step period in real time: turn, two windows and the decide allowance."""
+        return self.turn_ns + 2 * self.window_ns + round(self.decide_s * NS_PER_S)
+
+    def phases(self, start_ns: int) -> Phases:
+        """The phase boundaries of a step that starts (turn begins) at ``start_ns``."""
+        sense = start_ns + self.turn_ns
+        return Phases(start_ns, sense, sense + self.window_ns, sense + 2 * self.window_ns)
+
+    def first_phases(self, start_ns: int) -> Phases:
+        """Step 0 of an episode: no turn, sensing at once."""
+        return Phases(start_ns, start_ns, start_ns + self.window_ns,
+                      start_ns + 2 * self.window_ns)  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class Phases:
+    """Phase boundaries of one step, nanoseconds of ROS time (what ``/step`` carries).
+
+    Attributes:
+        start: the turn begins.
+        sense: the turn is over; the step's camera frame and joint state are taken here.
+        identify_end: end of the identify window (which starts at ``sense``).
+        exchange_end: end of the exchange window (which starts at ``identify_end``).
+    """
+
+    start: int
+    sense: int
+    identify_end: int
+    exchange_end: int
+
+    def __post_init__(self) -> None:
+        if not self.start <= self.sense < self.identify_end < self.exchange_end:
+            raise ValueError(f'phase times out of order: {self}')
+
+    def window_of(self, t_ns: int) -> str | None:
+        """``'identify'``, ``'exchange'`` or None for a time inside / outside the windows."""
+        if self.sense <= t_ns < self.identify_end:
+            return 'identify'
+        if self.identify_end <= t_ns < self.exchange_end:
+            return 'exchange'
+        return None
+
+
+# --------------------------------------------------------------------------- robot numbers
+# Robots are numbered 1..N: namespace /robot<n>, the sender ID on the wire and on the radio.
+# The observation layout (evlc_ros.swing.layout) indexes them from 0: index = n - 1.
+
+
+def namespace(robot: int) -> str:
+    """ROS namespace of robot number ``robot`` (1-based)."""
+    if robot < 1:
+        raise ValueError(f'robot numbers start at 1, got {robot}')
+    return f'/robot{robot}'
+
+
+def layout_index(robot: int) -> int:
+    """Index of robot number ``robot`` in the observation layout (0-based)."""
+    if robot < 1:
+        raise ValueError(f'robot numbers start at 1, got {robot}')
+    return robot - 1
+
+
+def robot_number(index: int) -> int:
+    """Robot number (1-based) of layout index ``index``."""
+    if index < 0:
+        raise ValueError(f'layout indices start at 0, got {index}')
+    return index + 1

@@ -1,0 +1,75 @@
+"""container: several evlc_ros nodes in one process, like a ROS 2 component container.
+
+``python -m evlc_ros.nodes.container --nodes usb_cam,landmark,decoder --ros-args ...`` builds
+each named node (the one Node class of ``evlc_ros.nodes.<name>``) in one process and spins
+them with one executor. ROS arguments apply to all of them (``-r __ns:=/robot1``); give a node
+its own parameters with a params file keyed by node name or ``-p <node>:<param>:=<value>``.
+``evlc-bringup --isolation robot`` uses it to start one process per robot instead of one per
+node: the same nodes, a fraction of the start-up time and memory.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import inspect
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+
+def node_class(name: str) -> type[Node]:
+    """The Node subclass that ``evlc_ros.nodes.<name>`` defines."""
+    module = importlib.import_module(f'evlc_ros.nodes.{name}')
+    found = [c for _, c in inspect.getmembers(module, inspect.isclass)
+             if issubclass(c, Node) and c.__module__ == module.__name__]  # fmt: skip
+    if len(found) != 1:
+        raise ValueError(f'evlc_ros.nodes.{name} defines {len(found)} node classes, not one')
+    return found[0]
+
+
+def main(args: list[str] | None = None) -> int:
+    """Build the nodes of ``--nodes`` and spin them until Ctrl-C or shutdown."""
+    argv = rclpy.utilities.remove_ros_args(args)
+    parser = argparse.ArgumentParser(prog='container', description=__doc__.splitlines()[0])
+    parser.add_argument('--nodes', required=True, help='comma-separated node names')
+    parser.add_argument(
+        '--executor',
+        choices=('events', 'single'),
+        default='single',
+        help="rclpy's SingleThreadedExecutor (default) or the experimental "
+        'EventsExecutor (it does not yet run these nodes here)',
+    )
+    opts = parser.parse_args(argv[1:])  # argv[0] is the program
+    names = [n for n in opts.nodes.split(',') if n]
+    classes = [node_class(n) for n in names]
+    rclpy.init(args=args)
+    nodes: list[Any] = []
+    executor: Any = SingleThreadedExecutor()
+    if opts.executor == 'events':
+        from rclpy.experimental import EventsExecutor
+
+        executor = EventsExecutor()
+    code = 0
+    try:
+        for cls in classes:
+            node = cls()
+            nodes.append(node)
+            executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:  # a parameter refused at start-up
+        print(f'container: {exc}', flush=True)
+        code = 1
+    finally:
+        for node in reversed(nodes):
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,92 @@
+"""step_clock: the step's clock master for real robots (docs/loop.md).
+
+In the simulated world the ``world`` node publishes ``/step``; on a fleet of real robots one
+``step_clock`` (on any machine of the shared DDS domain) does, in real time: a step every
+``StepTiming.period_ns`` (turn, two windows, decide), episodes of ``steps`` steps, step 0 of
+each without a turn. Every robot's nodes take the phase times from the message.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from evlc_msgs.msg import Step
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
+from evlc_ros.loop.step import StepTiming
+from evlc_ros.ros.convert import step_to_msg
+from evlc_ros.ros.node import run_node
+from evlc_ros.ros.params import ParamBinding, param
+from evlc_ros.swing.layout import Mode
+
+STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class StepClockConfig:
+    """Parameters of the step_clock node."""
+
+    mode: str = param('event-vlc', 'communication mode announced to the robots',
+                      choices=tuple(str(m) for m in Mode), read_only=True)  # fmt: skip
+    base_period_us: int = param(DEFAULT_BASE_PERIOD_US, 'LED line-code base period, us',
+                                min_value=10, max_value=1_000_000, read_only=True)  # fmt: skip
+    servo_speed_dps: float = param(300.0, 'turntable speed limit, deg/s (sets the turn phase)',
+                                   min_value=1.0, max_value=10_000.0, read_only=True)  # fmt: skip
+    latency_s: float = param(0.005, 'per-window latency allowance, s', min_value=0.0,
+                             max_value=10.0, read_only=True)  # fmt: skip
+    window_s: float = param(0.0, 'window length, s (0: one worst-case frame + latency_s)',
+                            min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
+    decide_s: float = param(0.025, 'decide allowance after the windows, s', min_value=0.0,
+                            max_value=60.0, read_only=True)  # fmt: skip
+    steps: int = param(20, 'turns per episode', min_value=1, max_value=1_000_000,
+                       read_only=True)  # fmt: skip
+    episodes: int = param(0, 'episodes to run (0: until stopped)', min_value=0,
+                          max_value=1_000_000, read_only=True)  # fmt: skip
+
+    def timing(self) -> StepTiming:
+        """The step timing these parameters give."""
+        return StepTiming(self.base_period_us, self.servo_speed_dps, self.latency_s,
+                          self.window_s, self.decide_s)  # fmt: skip
+
+    def __post_init__(self) -> None:
+        self.timing()
+
+
+class StepClockNode(Node):
+    """The step_clock node."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('step_clock', **kwargs)
+        self._params = ParamBinding(self, StepClockConfig)
+        cfg = self._params.config
+        self._timing = cfg.timing()
+        self._pub = self.create_publisher(Step, '/step', STEP_QOS)
+        self._episode, self._step = 0, 0
+        self.create_timer(self._timing.period_ns / 1e9, self._tick)
+        self.get_logger().info(f'a step every {self._timing.period_ns / 1e6:.1f} ms')
+
+    def _tick(self) -> None:
+        cfg = self._params.config
+        if cfg.episodes and self._episode >= cfg.episodes:
+            return
+        now = self.get_clock().now().nanoseconds
+        t = self._timing
+        ph = t.first_phases(now) if self._step == 0 else t.phases(now)
+        self._pub.publish(step_to_msg(self._episode, self._step, ph, cfg.base_period_us,
+                                      cfg.mode))  # fmt: skip
+        self._step += 1
+        if self._step > cfg.steps:
+            self._episode, self._step = self._episode + 1, 0
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run evlc_ros step_clock``."""
+    return run_node(StepClockNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

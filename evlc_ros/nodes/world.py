@@ -1,0 +1,507 @@
+"""world: the simulated multi-robot world that stands in for the hardware of every robot.
+
+Runs the Simple Swing field (evlc_ros.world.world: the env's layouts, a shadow env for the
+truth) and, per robot ``n``, a simulated M5Stick and a simulated turntable servo on
+pseudo-terminals (``<device_dir>/robot<n>/m5stick``, ``.../servo``), so the robots'
+``led_communication_node`` and ``turntable`` talk real serial through pyserial. It is the
+step's clock master: it publishes ``/step`` (evlc_msgs/Step) and ``/world/state``
+(evlc_msgs/WorldState) from which each robot's simulated RGB camera (usb_cam ``sim``) and
+event camera (event_publisher ``sim``) render their view, and in lockstep mode ``/clock``.
+
+Lockstep (``lockstep: true``): every phase waits for every robot (docs/loop.md), so a run is
+the same for a seed whatever the load. Real time: the phases follow the wall clock and the
+windows are simulated in slices of ``slice_ms`` as they pass.
+
+It also scores the run: it subscribes every robot's ``observation`` and compares it with the
+shadow env's, counts the event-VLC links decoded, prints a progress line per step and writes
+one JSON line per step to ``record_path`` (evlc_ros.world.world.StepRecord), which
+``evlc-demo`` turns into its table and pictures.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from evlc_msgs.msg import Observation, Step
+from evlc_msgs.msg import WorldState as WorldStateMsg
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64
+
+from evlc_ros.hw.m5stick_sim import SimM5Stick
+from evlc_ros.hw.servo_sim import SimServo
+from evlc_ros.link.frame import FrameError, unpack
+from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
+from evlc_ros.loop.step import Phases, StepTiming, namespace
+from evlc_ros.ros.convert import ns_to_time, step_to_msg, world_state_to_msg
+from evlc_ros.ros.diagnostics import OK, WARN, Diagnostics
+from evlc_ros.ros.params import ParamBinding, param
+from evlc_ros.swing.harness import EVAL_SEED
+from evlc_ros.swing.layout import LAYOUT_VERSION, Mode, SwingMessage
+from evlc_ros.world.state import LedPlay, Phase
+from evlc_ros.world.world import (
+    StepRecord,
+    WorldConfig,
+    WorldRun,
+    compare_observations,
+    score_links,
+)
+
+RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE)  # fmt: skip
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class WorldNodeConfig:
+    """Parameters of the world node."""
+
+    mode: str = param('event-vlc', 'communication mode of the run',
+                      choices=tuple(str(m) for m in Mode), read_only=True)  # fmt: skip
+    n_robots: int = param(3, 'robots (the policies are for 3)', min_value=1, max_value=64,
+                          read_only=True)  # fmt: skip
+    seed: int = param(EVAL_SEED, 'episode e has the env layout of seed + e', min_value=0,
+                      read_only=True)  # fmt: skip
+    episodes: int = param(20, 'episodes to run', min_value=1, max_value=1_000_000,
+                          read_only=True)  # fmt: skip
+    steps: int = param(20, 'turns per episode', min_value=1, max_value=10_000, read_only=True)
+    lockstep: bool = param(True, 'sim time, every phase waits for every robot (else real time)',
+                           read_only=True)  # fmt: skip
+    base_period_us: int = param(DEFAULT_BASE_PERIOD_US, 'LED line-code base period, us',
+                                min_value=10, max_value=1_000_000, read_only=True)  # fmt: skip
+    pulse_us: int = param(0, 'LED pulse length, us (0: the line code default)', min_value=0,
+                          max_value=1_000_000, read_only=True)  # fmt: skip
+    servo_speed_dps: float = param(300.0, 'turntable speed limit, deg/s', min_value=1.0,
+                                   max_value=10_000.0, read_only=True)  # fmt: skip
+    latency_s: float = param(0.005, 'per-window latency allowance, s', min_value=0.0,
+                             max_value=10.0, read_only=True)  # fmt: skip
+    window_s: float = param(0.0, 'window length, s (0: one worst-case frame + latency_s)',
+                            min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
+    decide_s: float = param(0.025, 'real time: decide allowance after the windows, s',
+                            min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
+    slice_ms: float = param(5.0, 'real time: windows are simulated in slices this long, ms',
+                            min_value=0.1, max_value=10_000.0, read_only=True)  # fmt: skip
+    barrier_timeout_s: float = param(30.0, 'lockstep: a phase waits this long for a robot',
+                                     min_value=0.1, max_value=3600.0, read_only=True)  # fmt: skip
+    device_dir: str = param('/tmp/evlc_world', 'where the pty links of the devices go',
+                            read_only=True)  # fmt: skip
+    record_path: str = param('', 'JSON lines of the step records (empty: none)',
+                             read_only=True)  # fmt: skip
+    wait_for_robots_s: float = param(120.0, 'how long to wait for every robot to come up, s',
+                                     min_value=0.0, max_value=3600.0, read_only=True)  # fmt: skip
+    wait_extra_step_subscribers: int = param(
+        0, 'also wait for this many more /step subscribers (a recorder, a policy swapper)',
+        min_value=0, max_value=100, read_only=True,
+    )  # fmt: skip
+    progress: bool = param(True, 'print a progress line per step', read_only=True)
+    exit_when_done: bool = param(True, 'stop the node after the last episode', read_only=True)
+    done_file: str = param('', 'write this file after the last episode (a supervisor then '
+                           'stops the robots before the world)', read_only=True)  # fmt: skip
+
+    def world_config(self) -> WorldConfig:
+        """The ROS-free run configuration."""
+        timing = StepTiming(
+            base_period_us=self.base_period_us, servo_speed_dps=self.servo_speed_dps,
+            latency_s=self.latency_s, window_s=self.window_s, decide_s=self.decide_s,
+        )  # fmt: skip
+        return WorldConfig(
+            n_robots=self.n_robots, mode=Mode(self.mode), seed=self.seed,
+            episodes=self.episodes, steps=self.steps, lockstep=self.lockstep, timing=timing,
+            pulse_us=self.pulse_us, slice_ms=self.slice_ms,
+            barrier_timeout_s=self.barrier_timeout_s,
+        )  # fmt: skip
+
+    def __post_init__(self) -> None:
+        self.world_config()  # its checks (robot count, timing) refuse bad values
+
+
+class StallError(RuntimeError):
+    """A phase went on without a robot."""
+
+
+class WorldNode(Node):
+    """The world node."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('world', **kwargs)
+        self._params = ParamBinding(self, WorldNodeConfig)
+        cfg = self._params.config
+        self._cfg = cfg.world_config()
+        self._run = WorldRun(self._cfg)
+        self._robots = list(range(1, cfg.n_robots + 1))
+        self._lock = threading.Condition()
+        self._sim_ns = self._cfg.start_ns
+        self._stop = threading.Event()
+        self.done = threading.Event()
+        self.failed = ''
+        self._commands: dict[int, tuple[int, float]] = dict.fromkeys(self._robots, (0, 0.0))
+        self._obs: dict[int, Any] = {}
+        self._stats = {'steps': 0, 'episodes': 0, 'stalls': 0}
+        self._last: StepRecord | None = None
+        self._since: dict[int, tuple[bytes, int]] = {}  # robot -> (frame, start) on its LEDs
+        self._step_pub = self.create_publisher(Step, '/step', RELIABLE)
+        self._state_pub = self.create_publisher(WorldStateMsg, '/world/state', RELIABLE)
+        self._clock_pub = self.create_publisher(Clock, '/clock', 10)
+        for n in self._robots:
+            ns = namespace(n)
+            self.create_subscription(Float64, f'{ns}/turntable/command',
+                                     self._commander(n), RELIABLE)  # fmt: skip
+            self.create_subscription(Observation, f'{ns}/observation', self._observer(n),
+                                     RELIABLE)  # fmt: skip
+        root = Path(cfg.device_dir)
+        self.sticks = {n: SimM5Stick(root / f'robot{n}' / 'm5stick') for n in self._robots}
+        self.servos = {
+            n: SimServo(root / f'robot{n}' / 'servo', speed_dps=cfg.servo_speed_dps,
+                        max_speed_dps=cfg.servo_speed_dps, clock=self._device_clock,
+                        auto_poll=not cfg.lockstep)
+            for n in self._robots
+        }  # fmt: skip
+        for dev in (*self.sticks.values(), *self.servos.values()):
+            dev.plug()
+        self._record = Path(cfg.record_path).open('w') if cfg.record_path else None  # noqa: SIM115
+        if self._record is not None:
+            self._record.write(json.dumps({'config': self._cfg.as_dict(),
+                                           'layout_version': LAYOUT_VERSION}) + '\n')  # fmt: skip
+        self._diag = Diagnostics(self, self._report)
+        self._thread = threading.Thread(target=self._main, name='world', daemon=True)
+        self._thread.start()
+
+    # -- inputs from the robots -------------------------------------------------------------
+    def _commander(self, n: int) -> Callable[[Float64], None]:
+        def on(msg: Float64) -> None:
+            with self._lock:
+                count, _ = self._commands[n]
+                self._commands[n] = (count + 1, float(msg.data))
+                self._lock.notify_all()
+
+        return on
+
+    def _observer(self, n: int) -> Callable[[Observation], None]:
+        def on(msg: Observation) -> None:
+            with self._lock:
+                self._obs[n] = msg
+                self._lock.notify_all()
+
+        return on
+
+    # -- time -------------------------------------------------------------------------------
+    def _device_clock(self) -> float:
+        """The devices' clock, seconds: sim time in lockstep, wall time in real time."""
+        if self._cfg.lockstep:
+            return self._sim_ns / 1e9
+        return time.time_ns() / 1e9
+
+    def _now_ns(self) -> int:
+        return self._sim_ns if self._cfg.lockstep else time.time_ns()
+
+    def _set_time(self, t_ns: int) -> None:
+        """Lockstep: advance sim time (and /clock); real time: sleep until then."""
+        if self._cfg.lockstep:
+            self._sim_ns = max(self._sim_ns, t_ns)
+            self._clock_pub.publish(Clock(clock=ns_to_time(self._sim_ns)))
+        else:
+            delay = (t_ns - time.time_ns()) / 1e9
+            if delay > 0:
+                self._stop.wait(delay)
+        for servo in self.servos.values():
+            servo.poll()
+
+    # -- barriers ---------------------------------------------------------------------------
+    def _wait(self, what: str, ready: Callable[[int], bool], record: StepRecord | None) -> None:
+        """Lockstep: wait until ``ready(n)`` for every robot (or the timeout, reported)."""
+        if not self._cfg.lockstep:
+            return
+        t0 = time.monotonic()
+        deadline = t0 + self._cfg.barrier_timeout_s
+        while not self._stop.is_set():
+            missing = [n for n in self._robots if not ready(n)]
+            if not missing:
+                if record is not None:
+                    key = what.rsplit(' ', 2)[-2:] if 'frame' in what else what.split()[-1:]
+                    record.phase_ms[' '.join(key)] = round((time.monotonic() - t0) * 1e3, 2)
+                return
+            left = deadline - time.monotonic()
+            if left <= 0:
+                text = (
+                    f'{what}: robots {missing} did not answer in {self._cfg.barrier_timeout_s} s'
+                )
+                self.get_logger().error(text + '; going on without them')
+                self._stats['stalls'] += 1
+                if record is not None:
+                    record.stalls.append(text)
+                return
+            with self._lock:
+                self._lock.wait(min(left, 0.001))
+
+    def _wait_for_robots(self) -> None:
+        """Before the first step: every robot's nodes are up and matched."""
+        cfg = self._params.config
+        deadline = time.monotonic() + cfg.wait_for_robots_s
+        n = len(self._robots)
+        want_subs = [('/step', 3 * n + cfg.wait_extra_step_subscribers), ('/world/state', 2 * n)]
+        for r in self._robots:
+            ns = namespace(r)
+            want_subs += [(f'{ns}/event_camera/events', 1), (f'{ns}/image_raw', 1),
+                          (f'{ns}/landmarks', 2), (f'{ns}/vlc/frames', 2),
+                          (f'{ns}/joint_states', 2), (f'{ns}/observation', 2),
+                          (f'{ns}/turntable/command', 2)]  # fmt: skip
+        last_report = 0.0
+        while not self._stop.is_set():
+            short = [f'{t} ({self.count_subscribers(t)}/{k} subscribers)'
+                     for t, k in want_subs if self.count_subscribers(t) < k]  # fmt: skip
+            short += [f'robot{r} M5Stick (no host yet)' for r, s in self.sticks.items()
+                      if not s.log]  # fmt: skip
+            short += [f'robot{r} servo (no host yet)' for r, s in self.servos.items()
+                      if not s.log]  # fmt: skip
+            if not short:
+                return
+            now = time.monotonic()
+            if now > deadline:
+                raise StallError('the robots did not come up: waiting for ' + ', '.join(short))
+            if now - last_report > 5.0:
+                self.get_logger().info('waiting for ' + ', '.join(short[:6]) +
+                                       (' ...' if len(short) > 6 else ''))  # fmt: skip
+                last_report = now
+            self._stop.wait(0.05)
+
+    # -- the run ----------------------------------------------------------------------------
+    def _main(self) -> None:
+        try:
+            self._wait_for_robots()
+            self.get_logger().info(
+                f'{len(self._robots)} robots up; running {self._cfg.episodes} episodes of '
+                f'{self._cfg.steps} steps, mode {self._cfg.mode}, '
+                f'{"lockstep" if self._cfg.lockstep else "real time"}'
+            )
+            for episode in range(self._cfg.episodes):
+                self._episode(episode)
+                if self._stop.is_set():
+                    break
+                self._stats['episodes'] += 1
+        except StallError as exc:
+            self.failed = str(exc)
+            self.get_logger().error(self.failed)
+        except Exception as exc:  # the thread must report, not vanish
+            self.failed = f'world failed: {exc!r}'
+            self.get_logger().error(self.failed)
+            raise
+        finally:
+            if self._record is not None:
+                self._record.close()
+            done_file = self._params.config.done_file
+            if done_file:
+                Path(done_file).write_text(self.failed or 'ok')
+            self.done.set()
+
+    def _episode(self, episode: int) -> None:
+        run, timing = self._run, self._cfg.timing
+        run.reset(episode)
+        for n, servo in self.servos.items():
+            servo.set_angle(run.angles[n - 1])
+        t = self._now_ns()
+        for k in range(self._cfg.steps + 1):
+            if self._stop.is_set():
+                return
+            wall0 = time.monotonic()
+            with self._lock:
+                commands = {n: c for n, (c, _) in self._commands.items()}
+                self._obs = {}
+            phases = timing.first_phases(t) if k == 0 else timing.phases(t)
+            record = self._step(episode, k, phases)
+            # Decide: the observation and the next command of every robot.
+            self._wait(f'episode {episode} step {k} observation',
+                       lambda n, k=k: self._obs_step(n) == k, record)  # fmt: skip
+            self._wait(f'episode {episode} step {k} command',
+                       lambda n, c=commands: self._commands[n][0] > c[n], record)  # fmt: skip
+            self._score(record)
+            record.wall_ms = (time.monotonic() - wall0) * 1e3
+            self._emit(record)
+            t = phases.exchange_end if self._cfg.lockstep else phases.start + timing.period_ns
+            if not self._cfg.lockstep and k == 0:
+                t = phases.exchange_end + round(timing.decide_s * 1e9)
+
+    def _obs_step(self, n: int) -> int:
+        msg = self._obs.get(n)
+        return int(msg.step) if msg is not None else -1
+
+    def _step(self, episode: int, k: int, ph: Phases) -> StepRecord:
+        run, cfg = self._run, self._cfg
+        moves = {n: s.moves for n, s in self.servos.items()}
+        if self._cfg.lockstep:
+            self._sim_ns = max(self._sim_ns, ph.start)
+            self._clock_pub.publish(Clock(clock=ns_to_time(self._sim_ns)))
+        self._step_pub.publish(step_to_msg(episode, k, ph, cfg.base_period_us, str(cfg.mode)))
+        stub = StepRecord(episode, k, run.angles, [], 0)
+        if k > 0:
+            self._wait(f'episode {episode} step {k} turntable MOVE',
+                       lambda n: self.servos[n].moves > moves[n], stub)  # fmt: skip
+        self._set_time(ph.sense)
+        if k > 0:
+            run.turn([self.servos[n].angle for n in self._robots])
+        record = run.record()
+        record.stalls, record.phase_ms = stub.stalls, stub.phase_ms
+        # Sense, then the two windows, each waiting for every robot's new frame.
+        frames = {n: self._frame(n) for n in self._robots}
+        self._state_pub.publish(world_state_to_msg(run.state(Phase.SENSE, ph.sense, ph.sense)))
+        self._wait(f'episode {episode} step {k} frame 1',
+                   lambda n: self._frame(n) != frames[n], record)  # fmt: skip
+        self._window(ph.sense, ph.identify_end)
+        frames = {n: self._frame(n) for n in self._robots}
+        self._wait(f'episode {episode} step {k} frame 2',
+                   lambda n: self._frame(n) != frames[n], record)  # fmt: skip
+        self._window(ph.identify_end, ph.exchange_end)
+        record.tx = [self._payload_bits(n) for n in self._robots]
+        return record
+
+    def _frame(self, n: int) -> bytes:
+        playing = self.sticks[n].playing
+        return playing.frame if playing is not None else b''
+
+    def _plays(self, t0_ns: int) -> tuple[LedPlay, ...]:
+        """What every stick plays from when.
+
+        Lockstep: a frame that arrived while the world waited for it starts at ``t0_ns``, the
+        sim time of that wait; one already playing keeps its start. Real time: its arrival.
+        """
+        out = []
+        mono, wall = time.monotonic(), time.time_ns()
+        for n, stick in self.sticks.items():
+            p = stick.playing
+            if p is None:
+                continue
+            if not self._cfg.lockstep:
+                since = wall - round((mono - p.since) * 1e9)
+            else:
+                known = self._since.get(n)
+                since = known[1] if known is not None and known[0] == p.frame else t0_ns
+            self._since[n] = (p.frame, since)
+            out.append(LedPlay(n, since, p.period_us, p.pulse_us, p.frame))
+        return tuple(out)
+
+    def _window(self, t0: int, t1: int) -> None:
+        """The events of [t0, t1): one request in lockstep, slices as they pass in real time."""
+        run = self._run
+        if self._cfg.lockstep:
+            self._state_pub.publish(world_state_to_msg(run.state(Phase.WINDOW, t0, t1,
+                                                                 self._plays(t0))))  # fmt: skip
+            self._set_time(t1)
+            return
+        step_ns = max(1, round(self._cfg.slice_ms * 1e6))
+        a = t0
+        while a < t1 and not self._stop.is_set():
+            b = min(a + step_ns, t1)
+            self._set_time(b)  # sleeps until the slice has passed
+            self._state_pub.publish(world_state_to_msg(run.state(Phase.WINDOW, a, b,
+                                                                 self._plays(a))))  # fmt: skip
+            a = b
+
+    def _payload_bits(self, n: int) -> int:
+        frame = self._frame(n)
+        if not frame:
+            return -1
+        try:
+            swing = unpack(frame).swing
+        except (FrameError, ValueError):
+            return -1
+        return swing.to_bits() if swing is not None else -1
+
+    # -- scoring ----------------------------------------------------------------------------
+    def _score(self, record: StepRecord) -> None:
+        run = self._run
+        graph: dict[int, Any] = {}
+        with self._lock:
+            obs = dict(self._obs)
+        for n in self._robots:
+            msg = obs.get(n)
+            if msg is None or int(msg.step) != record.step:
+                record.obs_match.append(None)
+                record.obs_diff.append('no observation')
+                continue
+            values = np.asarray(msg.values, dtype=np.float64)
+            graph[n] = values
+            diff = compare_observations(values, run.env_observation(n), self._cfg.mode)
+            record.obs_match.append(not diff)
+            record.obs_diff.append('; '.join(diff[:4]))
+        if self._cfg.mode is Mode.EVENT_VLC:
+            pairs = zip(self._robots, record.tx, strict=True)
+            said = {n: SwingMessage.from_bits(b) for n, b in pairs if b >= 0}
+            score_links(record, graph, said)
+
+    def _emit(self, record: StepRecord) -> None:
+        self._stats['steps'] += 1
+        self._last = record
+        if self._record is not None:
+            self._record.write(record.to_json() + '\n')
+            self._record.flush()
+        if not self._params.config.progress:
+            return
+        lm = bin(record.in_sight).count('1')
+        ok = sum(1 for m in record.obs_match if m)
+        links = (f'links {record.links_decoded}/{record.links_expected}'
+                 if self._cfg.mode is Mode.EVENT_VLC else '')  # fmt: skip
+        stall = f'  STALLS {len(record.stalls)}' if record.stalls else ''
+        print(f'episode {record.episode + 1:>3}/{self._cfg.episodes} step {record.step:>2}/'
+              f'{self._cfg.steps}  landmarks in sight {lm}/3  {links:<11} '
+              f'obs = env {ok}/{len(self._robots)}  {record.wall_ms:6.1f} ms{stall}',
+              flush=True)  # fmt: skip
+
+    # -- diagnostics and shutdown -----------------------------------------------------------
+    def _report(self) -> tuple[bytes, str, dict[str, object]]:
+        values: dict[str, object] = dict(self._stats)
+        values['sim_time_s'] = round(self._sim_ns / 1e9, 6)
+        for n, s in self.sticks.items():
+            values[f'robot{n}_m5stick'] = dict(s.stats)
+        if self.failed:
+            return WARN, self.failed, values
+        return OK, f'{self._stats["steps"]} steps, {self._stats["episodes"]} episodes', values
+
+    def destroy_node(self) -> None:
+        """Stop the run and unplug the devices."""
+        self._stop.set()
+        with self._lock:
+            self._lock.notify_all()
+        self._thread.join(timeout=5.0)
+        for dev in (*self.sticks.values(), *self.servos.values()):
+            dev.unplug()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run evlc_ros world``: runs the configured episodes, then exits."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+
+    rclpy.init(args=args)
+    node: WorldNode | None = None
+    code = 0
+    try:
+        node = WorldNode()
+        executor = MultiThreadedExecutor(num_threads=2)
+        executor.add_node(node)
+        while rclpy.ok() and not (node.done.is_set() and node._params.config.exit_when_done):
+            executor.spin_once(timeout_sec=0.1)
+        code = 1 if node.failed else 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'world: {exc}', flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

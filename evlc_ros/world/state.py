@@ -1,0 +1,127 @@
+"""The one definition of the simulated world's state that the simulated sensors render.
+
+ROS-free mirror of ``evlc_msgs/WorldState`` (evlc_ros.ros.convert converts). Units: metres,
+degrees, integer nanoseconds of ROS time. Geometry follows the Simple Swing env
+(evlc_ros.swing.geometry, which works in centimetres): :func:`from_env_layout` converts.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from evlc_ros.loop.step import robot_number
+from evlc_ros.swing import geometry
+from evlc_ros.swing.layout import N_LANDMARKS, N_ROBOTS
+
+CM = 0.01
+#: Disc radius of robots and landmarks, metres (the env's 6 cm diameter).
+ENTITY_RADIUS_M = geometry.ENTITY_RADIUS_CM * CM
+
+
+class Phase(enum.IntEnum):
+    """What the sensors are asked to render (``WorldState.phase``)."""
+
+    SENSE = 0  # one RGB frame at ``t_ns``
+    WINDOW = 1  # the events of [t_ns, end_ns)
+
+
+@dataclass(frozen=True, slots=True)
+class Disc:
+    """A robot or a landmark.
+
+    Attributes:
+        id: robot number 1..N, or landmark colour index (0 red, 1 green, 2 blue).
+        x, y: centre, metres.
+        radius: metres.
+        yaw_deg: robot: world heading of its camera and LED ring; landmark: 0.
+        turntable_deg: robot: turntable angle 0-180 (90 faces the field's centre).
+    """
+
+    id: int
+    x: float
+    y: float
+    radius: float = ENTITY_RADIUS_M
+    yaw_deg: float = 0.0
+    turntable_deg: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class LedPlay:
+    """A robot's LEDs play ``frame`` back to back from ``since_ns`` (empty frame: dark)."""
+
+    robot: int
+    since_ns: int
+    period_us: int
+    pulse_us: int
+    frame: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class WorldState:
+    """The world's truth for one sensing request.
+
+    Attributes:
+        episode, step: which step of the run.
+        phase: SENSE (render an RGB frame at ``t_ns``) or WINDOW (events of [t_ns, end_ns)).
+        t_ns: see ``phase``.
+        end_ns: WINDOW: end of the interval (exclusive); SENSE: equal to ``t_ns``.
+        seed: the episode's sensor-noise seed.
+        robots: every robot (id 1..N).
+        landmarks: every landmark (colour index).
+        leds: what each robot's LEDs play (robots without an entry are dark).
+    """
+
+    episode: int
+    step: int
+    phase: Phase
+    t_ns: int
+    end_ns: int
+    seed: int
+    robots: tuple[Disc, ...]
+    landmarks: tuple[Disc, ...]
+    leds: tuple[LedPlay, ...] = field(default=())
+
+    def robot(self, number: int) -> Disc:
+        """The robot numbered ``number``."""
+        for r in self.robots:
+            if r.id == number:
+                return r
+        raise KeyError(f'no robot {number} in the world (robots {[r.id for r in self.robots]})')
+
+    def led(self, number: int) -> LedPlay | None:
+        """What robot ``number``'s LEDs play, None when dark."""
+        for p in self.leds:
+            if p.robot == number and p.frame:
+                return p
+        return None
+
+
+def from_env_layout(
+    positions_cm: npt.ArrayLike, angles_deg: npt.ArrayLike
+) -> tuple[tuple[Disc, ...], tuple[Disc, ...]]:
+    """Robots and landmarks of an env layout (``geometry.sample_layout``, centimetres).
+
+    Args:
+        positions_cm: (N_ROBOTS + N_LANDMARKS, 2) centres, robots first.
+        angles_deg: (N_ROBOTS,) turntable angles.
+
+    Returns:
+        (robots numbered 1..N with their camera headings, landmarks with colour indices).
+    """
+    pos = np.asarray(positions_cm, dtype=np.float64)
+    ang = np.asarray(angles_deg, dtype=np.float64)
+    n = N_ROBOTS
+    heads = geometry.headings(geometry.centre_directions(pos), ang)
+    robots = tuple(
+        Disc(robot_number(i), float(pos[i, 0] * CM), float(pos[i, 1] * CM),
+             yaw_deg=float(heads[i]), turntable_deg=float(ang[i]))
+        for i in range(n)
+    )  # fmt: skip
+    landmarks = tuple(
+        Disc(j, float(pos[n + j, 0] * CM), float(pos[n + j, 1] * CM)) for j in range(N_LANDMARKS)
+    )
+    return robots, landmarks

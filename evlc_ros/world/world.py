@@ -1,0 +1,312 @@
+"""The simulated world's bookkeeping, ROS-free: episodes, the shadow env, the step records.
+
+The world node (evlc_ros/nodes/world.py) sequences the steps on the ROS graph; this module
+holds what does not need ROS:
+
+* :class:`WorldConfig`: everything a run is made of (mode, seed, episodes, timing, devices).
+* :class:`WorldRun`: the layout of every episode and the **shadow env**, a
+  :class:`~evlc_ros.swing.env.SimpleSwingEnv` stepped with the angles the simulated servos
+  actually reached, so that the world's truth (who sees what, which landmarks are in sight,
+  the observation the env would give) is the env's own, one definition.
+* :class:`StepRecord`: one step of the run as the demo's table and pictures need it, written
+  as a JSON line; :func:`score_observation` compares a robot's observation from the graph with
+  the env's.
+
+Episode ``e`` of a run with seed ``s`` has the env's layout and start angles of
+``reset(seed=s + e)``, the convention of ``evlc_ros.swing.harness.evaluate``: the same seed
+gives the same episodes on the graph as in ``scripts/bench_swing.py``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from evlc_ros.loop.step import StepTiming, robot_number
+from evlc_ros.swing import layout as L  # noqa: N812 - read as the layout's namespace
+from evlc_ros.swing.env import AGENTS, SimpleSwingEnv
+from evlc_ros.swing.harness import EVAL_SEED
+from evlc_ros.swing.layout import N_LANDMARKS, N_ROBOTS, Mode
+from evlc_ros.world.state import Disc, LedPlay, Phase, WorldState, from_env_layout
+
+FloatArray = npt.NDArray[np.floating[Any]]
+
+#: Steps (turns) per episode, the env's.
+EPISODE_STEPS = 20
+#: Observation fields compared with a tolerance: bearings come from pixels on the graph and
+#: from the 90-ray model in the env (0.89 degree per ray); 0.05 = 2 degrees.
+BEARING_TOLERANCE = 0.05
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """One run of the simulated world.
+
+    Attributes:
+        n_robots: robots in the world (the policies' 3; others are refused).
+        mode: communication mode.
+        seed: episode e uses the env's layout of seed + e.
+        episodes: episodes to run.
+        steps: turns per episode.
+        lockstep: True: sim time, every phase waits for every robot; False: real time.
+        timing: the step's timing (docs/loop.md).
+        pulse_us: LED pulse length (0: the line code's default).
+        slice_ms: real time: the windows are simulated in slices this long.
+        barrier_timeout_s: lockstep: how long a phase waits for a robot before it goes on
+            without it (reported).
+        start_ns: sim time of the first step.
+    """
+
+    n_robots: int = N_ROBOTS
+    mode: Mode = Mode.EVENT_VLC
+    seed: int = EVAL_SEED
+    episodes: int = 20
+    steps: int = EPISODE_STEPS
+    lockstep: bool = True
+    timing: StepTiming = field(default_factory=StepTiming)
+    pulse_us: int = 0
+    slice_ms: float = 5.0
+    barrier_timeout_s: float = 30.0
+    start_ns: int = 1_000_000_000
+
+    def __post_init__(self) -> None:
+        if self.n_robots != N_ROBOTS:
+            raise ValueError(
+                f"the world runs the policies' task: {N_ROBOTS} robots and {N_LANDMARKS} "
+                f'landmarks (observation layout v{L.LAYOUT_VERSION}); {self.n_robots} robots '
+                'is not supported'
+            )
+        if self.episodes < 1 or self.steps < 1:
+            raise ValueError('episodes and steps must be >= 1')
+        if self.slice_ms <= 0 or self.barrier_timeout_s <= 0:
+            raise ValueError('slice_ms and barrier_timeout_s must be > 0')
+
+    @property
+    def base_period_us(self) -> int:
+        """LED base period of the run."""
+        return self.timing.base_period_us
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-friendly form (the record file's header)."""
+        d = dataclasses.asdict(self)
+        d['mode'] = str(self.mode)
+        return d
+
+
+@dataclass
+class StepRecord:
+    """One step of the run (a JSON line of the record file).
+
+    Attributes:
+        episode, step: which step.
+        angles: turntable angles after the turn (servo, degrees), robot 1 first.
+        seen: (N, N + L) the env's truth: robot i sees entity j (robots, then landmarks).
+        in_sight: landmarks some robot sees (the env's), bit i = landmark i.
+        tx: per robot, the SwingMessage bits of its frame 2 (what it told the others), or -1.
+        obs_match: per robot, whether the newest frame of the graph's observation (this
+            step's) equals the env's (None: no observation arrived).
+        obs_diff: per robot, what differs (text, empty when equal).
+        links_expected, links_decoded, links_wrong, links_phantom: event-VLC frames: pairs
+            (receiver, sender in view), of them received with the sender's content, received
+            with other content, received from a robot not in view.
+        wall_ms: wall time of the step, turn to observation.
+        phase_ms: wall time of each phase of it (what the world waited for).
+        stalls: phases that went on without a robot (lockstep timeouts, real-time misses).
+    """
+
+    episode: int
+    step: int
+    angles: list[float]
+    seen: list[list[bool]]
+    in_sight: int
+    tx: list[int] = field(default_factory=list)
+    obs_match: list[bool | None] = field(default_factory=list)
+    obs_diff: list[str] = field(default_factory=list)
+    links_expected: int = 0
+    links_decoded: int = 0
+    links_wrong: int = 0
+    links_phantom: int = 0
+    wall_ms: float = 0.0
+    phase_ms: dict[str, float] = field(default_factory=dict)
+    stalls: list[str] = field(default_factory=list)
+
+    def to_json(self) -> str:
+        """One JSON line."""
+        return json.dumps(dataclasses.asdict(self), separators=(',', ':'))
+
+
+class WorldRun:
+    """Episodes and the shadow env of a run (see the module docstring)."""
+
+    def __init__(self, config: WorldConfig) -> None:
+        self.config = config
+        self.env = SimpleSwingEnv(config.mode)
+        self.episode = -1
+        self.step = 0
+        self.env_obs: dict[str, FloatArray] = {}
+
+    # -- episodes and turns -----------------------------------------------------------------
+    def reset(self, episode: int) -> None:
+        """Start episode ``episode``: the env's layout and start angles of seed + episode."""
+        self.episode = episode
+        self.step = 0
+        self.env_obs, _ = self.env.reset(seed=self.config.seed + episode)
+
+    @property
+    def angles(self) -> list[float]:
+        """Turntable angles now, robot 1 first."""
+        return [float(a) for a in self.env.angles]
+
+    def turn(self, angles: list[float]) -> None:
+        """The turn of the next step: the shadow env goes to the angles the servos reached."""
+        old = self.env.angles.copy()
+        acts = {
+            a: np.array([(float(angles[k]) - old[k]) / L.MAX_TURN_DEG], np.float64)
+            for k, a in enumerate(AGENTS)
+        }
+        self.env_obs, *_ = self.env.step(acts)
+        # The env clips like the servo; set the reached angles exactly (float round-off).
+        self.env.angles[:] = np.clip(np.asarray(angles, np.float64), 0.0, 180.0)
+        self.step += 1
+
+    # -- what the sensors see ---------------------------------------------------------------
+    def bodies(self) -> tuple[tuple[Disc, ...], tuple[Disc, ...]]:
+        """Robots (numbered 1..N, with headings) and landmarks now."""
+        return from_env_layout(self.env.positions, self.env.angles)
+
+    def state(
+        self, phase: Phase, t_ns: int, end_ns: int, leds: tuple[LedPlay, ...] = ()
+    ) -> WorldState:
+        """The WorldState of a sensing request."""
+        robots, landmarks = self.bodies()
+        return WorldState(
+            episode=self.episode, step=self.step, phase=phase, t_ns=t_ns, end_ns=end_ns,
+            seed=self.config.seed + self.episode, robots=robots, landmarks=landmarks,
+            leds=leds,
+        )  # fmt: skip
+
+    # -- truth ------------------------------------------------------------------------------
+    @property
+    def seen(self) -> npt.NDArray[np.bool_]:
+        """(N, N + L) who sees what after this step's turn (the env's sensing)."""
+        return np.asarray(self.env.records[-1].seen, dtype=bool)
+
+    def in_sight(self) -> int:
+        """Bit mask of the landmarks some robot sees now."""
+        lm = [bool(self.seen[:, N_ROBOTS + i].any()) for i in range(N_LANDMARKS)]
+        return sum(1 << i for i in range(N_LANDMARKS) if lm[i])
+
+    def expected_message(self, robot: int) -> L.SwingMessage:
+        """What robot ``robot`` (1..N) should say this step (the env's message)."""
+        i = robot - 1
+        seen = self.seen
+        lm = sum(1 << j for j in range(N_LANDMARKS) if seen[i, N_ROBOTS + j])
+        rb = 0
+        if self.config.mode.identifies:
+            rb = sum(1 << j for j in range(N_ROBOTS) if j != i and seen[i, j])
+        return L.SwingMessage(float(self.env.angles[i]), lm, rb)
+
+    def env_observation(self, robot: int) -> FloatArray:
+        """The env's observation of robot ``robot`` (1..N) for this step."""
+        return self.env_obs[AGENTS[robot - 1]]
+
+    def record(self) -> StepRecord:
+        """A record of this step with the truth filled in."""
+        return StepRecord(
+            episode=self.episode, step=self.step, angles=self.angles,
+            seen=self.seen.tolist(), in_sight=self.in_sight(),
+        )  # fmt: skip
+
+
+# ------------------------------------------------------------------------ observation scores
+def newest_frame(obs: npt.ArrayLike) -> FloatArray:
+    """The newest frame (the current step's) of an observation vector."""
+    return np.asarray(obs, dtype=np.float64)[: L.FRAME_SIZE]
+
+
+def compare_observations(
+    graph: npt.ArrayLike, env: npt.ArrayLike, mode: Mode, history: int = 1
+) -> list[str]:
+    """Differences between the graph's and the env's observation of one robot, as text.
+
+    Bits and angles must be equal; bearings within :data:`BEARING_TOLERANCE`. In ``radio`` the
+    message slots come in a random order in both, so they are compared as multisets. Only the
+    newest ``history`` frames are compared: by default the step's own frame, since the older
+    ones were the previous steps' (one miss would otherwise count in three steps).
+    """
+    g = np.asarray(graph, dtype=np.float64).reshape(L.HISTORY, L.FRAME_SIZE)
+    e = np.asarray(env, dtype=np.float64).reshape(L.HISTORY, L.FRAME_SIZE)
+    out: list[str] = []
+    for h in range(history):
+        gf, ef = g[h], e[h]
+        if abs(gf[L.OWN_ANGLE] - ef[L.OWN_ANGLE]) > 1e-3:
+            out.append(f't-{h} own angle {gf[0] * 180:.2f} vs {ef[0] * 180:.2f}')
+        if not np.array_equal(
+            gf[L.OWN_LANDMARKS : L.SIGHTINGS], ef[L.OWN_LANDMARKS : L.SIGHTINGS]
+        ):
+            out.append(f't-{h} own landmarks')
+        for k in range(L.N_OTHERS):
+            s = L.SIGHTINGS + k * L.SIGHTING_SIZE
+            if gf[s] != ef[s]:
+                out.append(f't-{h} sighting {k} seen {gf[s]:.0f} vs {ef[s]:.0f}')
+            elif gf[s] and abs(gf[s + 1] - ef[s + 1]) > BEARING_TOLERANCE:
+                out.append(
+                    f't-{h} sighting {k} bearing {gf[s + 1] * 40:.1f} vs {ef[s + 1] * 40:.1f}'
+                )
+        gm = [tuple(gf[L.MESSAGES + k * L.MESSAGE_SIZE : L.MESSAGES + (k + 1) * L.MESSAGE_SIZE])
+              for k in range(L.N_OTHERS)]  # fmt: skip
+        em = [tuple(ef[L.MESSAGES + k * L.MESSAGE_SIZE : L.MESSAGES + (k + 1) * L.MESSAGE_SIZE])
+              for k in range(L.N_OTHERS)]  # fmt: skip
+        if mode is Mode.RADIO:
+            gm, em = sorted(gm), sorted(em)
+        for k in range(L.N_OTHERS):
+            if not np.allclose(gm[k], em[k], atol=1e-3):
+                out.append(f't-{h} message {k}')
+    return out
+
+
+def score_links(
+    record: StepRecord, observations: dict[int, FloatArray], messages: dict[int, L.SwingMessage]
+) -> None:
+    """Fill the event-VLC link counts of ``record`` from the robots' observations.
+
+    A link is a (receiver, sender) pair with the sender in the receiver's view (the env's
+    truth); it is decoded when the receiver's message slot for that sender is filled with
+    exactly what the sender said this step (``messages``, sender -> its frame-2 content).
+    """
+    seen = np.asarray(record.seen, dtype=bool)
+    for rx, obs in observations.items():
+        i = rx - 1
+        f = newest_frame(obs)
+        for k, j in enumerate(L.other_ids(i)):
+            m = L.MESSAGES + k * L.MESSAGE_SIZE
+            got = f[m + L.MSG_RECEIVED] > 0.5
+            sender = robot_number(j)
+            if seen[i, j]:
+                record.links_expected += 1
+                if got:
+                    want = messages.get(sender)
+                    slot = f[m : m + L.MESSAGE_SIZE]
+                    if want is not None and np.allclose(slot, _slot(i, j, want), atol=1e-4):
+                        record.links_decoded += 1
+                    else:
+                        record.links_wrong += 1
+            elif got:
+                record.links_phantom += 1
+
+
+def _slot(receiver: int, sender: int, msg: L.SwingMessage) -> FloatArray:
+    """The message slot the builder writes for ``msg`` from ``sender`` (layout indices)."""
+    frame = L.swing_frame(Mode.EVENT_VLC, receiver, 0.0, 0, (), [L.Received(msg, sender)])
+    k = L.other_ids(receiver).index(sender)
+    return frame[L.MESSAGES + k * L.MESSAGE_SIZE : L.MESSAGES + (k + 1) * L.MESSAGE_SIZE]
+
+
+def robot_numbers(n: int) -> list[int]:
+    """Robot numbers 1..n."""
+    return [robot_number(i) for i in range(n)]
