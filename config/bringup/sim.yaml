@@ -9,6 +9,10 @@ usb_cam:
   ros__parameters:
     backend: sim
     sim_robot: '{robot}'
+    # 320 x 240 (0.25 deg/px, the env resolves 0.89 deg): a third of 640 x 480's render and
+    # detection time, 98.3 % instead of 98.9 % landmark agreement with the env (docs/world.md)
+    image_width: 320
+    image_height: 240
     frame_id: 'robot{robot}/camera'
     camera_name: 'robot{robot}_rgb'
 landmark:
@@ -19,6 +23,8 @@ event_publisher:
   ros__parameters:
     backend: sim
     sim_robot: '{robot}'
+    # Packets of 10 ms: three per window instead of fifteen (each costs ~1 ms at both ends)
+    event_message_time_threshold: 0.01
     frame_id: 'robot{robot}/event_camera'
 decoder:
   ros__parameters:

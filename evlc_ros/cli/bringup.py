@@ -135,10 +135,12 @@ def plan(opts: argparse.Namespace) -> list[ProcSpec]:
             f'mode:={opts.mode}', f'seed:={opts.seed}', f'episodes:={opts.episodes}',
             f'steps:={opts.steps}', f'lockstep:={str(lockstep).lower()}',
             f'base_period_us:={opts.base_period_us}', f'device_dir:={opts.device_dir}',
-            f'n_robots:={opts.robots}', f'record_path:={opts.record or ""}',
+            f'n_robots:={opts.robots}',
             f'latency_s:={opts.latency_s}', 'exit_when_done:=false',
             f'done_file:={(log_dir / "world.done").resolve()}',
         ]  # fmt: skip
+        if opts.record:  # rcl refuses an empty value (`-p name:=`)
+            world.append(f'record_path:={opts.record}')
         ros = [a for p in world + list(opts.world_param or []) for a in ('-p', p)]
         specs.append(ProcSpec('world', _node_argv('evlc_ros.nodes.world', (), ros),
                               log_dir / 'world.log', main=True,
@@ -163,6 +165,15 @@ def plan(opts: argparse.Namespace) -> list[ProcSpec]:
             params.setdefault(f'{namespace(n)}/policypi', {'ros__parameters': {}})[
                 'ros__parameters'
             ]['policy_path'] = str(Path(opts.policy).resolve())
+        for item in opts.robot_param or []:
+            node, sep, rest = item.partition(':')
+            name, sep2, value = rest.partition(':=')
+            if not (sep and sep2 and node in nodes):
+                raise SystemExit(f'evlc-bringup: --robot-param {item!r}: want NODE:NAME:=VALUE '
+                                 f'with NODE one of {", ".join(nodes)}')  # fmt: skip
+            params.setdefault(f'{namespace(n)}/{node}', {'ros__parameters': {}})[
+                'ros__parameters'
+            ][name] = yaml.safe_load(value)
         pfile = log_dir / 'params' / f'robot{n}.yaml'
         pfile.write_text(yaml.safe_dump(params, sort_keys=False))
         ros = ['-r', f'__ns:={namespace(n)}', '--params-file', str(pfile)]
@@ -187,6 +198,25 @@ def ros_env(backend: str, domain_id: int | None) -> dict[str, str]:
         env['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 101))
     env.setdefault('PYTHONUNBUFFERED', '1')
     return env
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """Linux: the child gets SIGTERM if the supervisor dies (even by SIGKILL): no orphans."""
+    try:
+        import ctypes
+
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def stop_on_sigterm() -> None:
+    """Turn SIGTERM (kill, a CI timeout) into KeyboardInterrupt, so the clean stop runs."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
 
 
 class Supervisor:
@@ -214,7 +244,7 @@ class Supervisor:
             self._logs[spec.name] = fh
             self.procs[spec.name] = subprocess.Popen(
                 spec.argv, stdout=fh, stderr=subprocess.STDOUT, env={**self.env, **spec.env},
-                cwd=ROOT, start_new_session=True,
+                cwd=ROOT, start_new_session=True, preexec_fn=_die_with_parent,
             )  # fmt: skip
 
     def alive(self) -> list[str]:
@@ -333,6 +363,13 @@ def add_graph_arguments(p: argparse.ArgumentParser) -> None:
         metavar='NAME:=VALUE',
         help='extra world node parameter (sensor model etc.), repeatable',
     )
+    p.add_argument(
+        '--robot-param',
+        action='append',
+        metavar='NODE:NAME:=VALUE',
+        help="a parameter of every robot's NODE, e.g. "
+        'event_publisher:sim_background_rate_hz:=4.0 (the sensor model); repeatable',
+    )
     p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: a random one)')
 
 
@@ -372,6 +409,7 @@ def main(argv: list[str] | None = None) -> int:
     opts.device_dir = opts.device_dir or str(Path(opts.log_dir).resolve() / 'dev')
     specs = plan(opts)
     sup = Supervisor(specs, ros_env(opts.backend, opts.domain_id))
+    stop_on_sigterm()
     print(f'evlc-bringup: {len(specs)} processes for {opts.robots} robots ({opts.backend}, '
           f'{opts.mode}); logs in {opts.log_dir}', flush=True)  # fmt: skip
     code = 1

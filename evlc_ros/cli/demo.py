@@ -34,7 +34,14 @@ from typing import Any
 
 import numpy as np
 
-from evlc_ros.cli.bringup import ProcSpec, Supervisor, add_graph_arguments, plan, ros_env
+from evlc_ros.cli.bringup import (
+    ProcSpec,
+    Supervisor,
+    add_graph_arguments,
+    plan,
+    ros_env,
+    stop_on_sigterm,
+)
 from evlc_ros.loop.step import namespace
 from evlc_ros.swing.layout import N_LANDMARKS, N_ROBOTS, Mode
 
@@ -273,6 +280,7 @@ def main(argv: list[str] | None = None) -> int:
           f'{"real time" if opts.realtime else "lockstep"}, LED period {opts.base_period_us} us; '
           f'{len(specs)} processes; results in {out}', flush=True)  # fmt: skip
     sup = Supervisor(specs, ros_env('sim', opts.domain_id))
+    stop_on_sigterm()
     t0 = time.monotonic()
     code = 1
     cpu: dict[str, float] = {}

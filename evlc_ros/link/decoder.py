@@ -249,7 +249,7 @@ class LinkDecoder:
             used, n_out = kernel.run(
                 ev[start:], t_end, s.last_on, s.onset, s.prev_onset, s.onset_ok,
                 s.bursts_i, s.bursts_f, s.ring, s.burst_cell, s.tracks_i, s.tracks_f,
-                s.track_bytes, s.track_cell, s.free, self._params,
+                s.track_bytes, s.track_cell, s.free, s.reach, self._params,
                 self._len_base, self._len_off, s.counters, s.pend_k, s.pend_t, s.pend_ptr,
                 s.clock,
                 self._out_i, self._out_f, self._out_b,

@@ -8,14 +8,19 @@ ROS-free. One pass over time-ordered events, no per-event Python:
    dropped at once, before they cost anything else.
 1. **Bursts.** An LED's rising edge makes every pixel of its image fire ON events within a few
    tens of microseconds. ON events are joined into a burst when an open burst lies in the same
-   or a neighbouring cell of a fine grid (``BURST_CELL`` px); a burst closes ``burst_window``
-   after its first event. Its time is its first event's (the earliest, least delayed pixel),
-   its place the centroid, its weight the event count. OFF events are not needed.
-2. **Tracks.** A closed burst is given to the nearest track (coarse grid, ``TRACK_CELL`` px,
-   position predicted with the track's velocity) within the gate, else it starts a track whose
-   last edge is the previous onset of the burst's first pixel. A burst much lighter
-   than the track's usual ones is noise inside the gate and is ignored; one too soon after the
-   last edge likewise.
+   or a neighbouring cell of a fine grid (``BURST_CELL`` px), and two open bursts that meet
+   are merged (a large blob's edge starts at several places at once); a burst closes
+   ``burst_window`` after its first event. Its time is its first event's (the earliest, least
+   delayed pixel), its place the centroid, its weight the event count, its footprint the
+   cells' bounding box. OFF events are not needed.
+2. **Tracks.** A closed burst that starts soon after a track's edge (within settle + window)
+   and touches that edge's footprint is the same edge's tail (a large, close LED: its halo
+   responds later and its pixels fire through the pulse), so a blob stays one track with one
+   edge time. Any other burst is given to the nearest track (coarse grid, ``TRACK_CELL`` px,
+   position predicted with the track's velocity) within the gate, which widens with the
+   track's footprint, else it starts a track whose last edge is the previous onset of the
+   burst's first pixel. A burst much lighter than the track's usual ones is noise inside the
+   gate and is ignored; one too soon after the last edge likewise.
 3. **Line code.** The interval since the track's last edge, in base periods, is quantized
    (2..5 symbols, 6 SYNC, anything else resets the track); symbols pack into bytes, and the
    frame's length is known from its first bytes (tables built from frame.py, so the layout is
@@ -40,22 +45,45 @@ U8 = npt.NDArray[np.uint8]
 
 BURST_CELL = 4
 TRACK_CELL = 16
+# An edge footprint is a close LED's blob when it spans 2..BLOB_MAX_CELLS burst cells and its
+# first burst holds at least BLOB_DENSITY events per cell of it: a flickering lamp or passing
+# texture fires few, scattered events. Only blobs have tails and a wider gate and search.
+BLOB_MAX_CELLS = 16
+BLOB_DENSITY = 4.0
+# Events each of two meeting bursts must hold to be merged as pieces of one blob's edge.
+BLOB_SEED = 8
 MAX_BURSTS = 1 << 16
 MAX_TRACKS = 4096
 MAX_FRAME_BYTES = 320
 MAX_OUT = 4096
 
-# Burst ring columns (int64): first time, event count, sequence number, and the previous
-# onset of its first event's pixel (the LED's edge before this one).
-B_T0, B_N, B_SEQ, B_PREV, NB_I = 0, 1, 2, 3, 4
+# Burst ring columns (int64): first time, event count, sequence number, the previous onset of
+# its first event's pixel (the LED's edge before this one), and its bounding box in burst cells.
+B_T0, B_N, B_SEQ, B_PREV, B_X0, B_X1, B_Y0, B_Y1, NB_I = range(9)
 # Burst float columns: sum x, sum y.
 B_SX, B_SY, NB_F = 0, 1, 2
 
-# Track int columns.
-(T_STATE, T_LAST, T_NEXT, T_CELL, T_NBYTES, T_NSYM, T_ACC, T_NEED, T_EDGES, T_NB, T_PEND) = range(
-    11
-)
-NT_I = 11
+# Track int columns; the last six: when the current edge's first burst started, and the
+# footprint (burst cells) of all of that edge's bursts.
+(
+    T_STATE,
+    T_LAST,
+    T_NEXT,
+    T_CELL,
+    T_NBYTES,
+    T_NSYM,
+    T_ACC,
+    T_NEED,
+    T_EDGES,
+    T_NB,
+    T_PEND,
+    T_ESTART,
+    T_EX0,
+    T_EX1,
+    T_EY0,
+    T_EY1,
+) = range(16)
+NT_I = 16
 # Track float columns: position, velocity, typical burst weight, frame sums.
 (TF_X, TF_Y, TF_VX, TF_VY, TF_W, TF_SX, TF_SY, TF_SW, TF_DEV, TF_PX, TF_PY, TF_PW) = range(12)
 NT_F = 12
@@ -85,8 +113,9 @@ O_X, O_Y, O_DEV, O_W, NO_F = 0, 1, 2, 3, 4
     C_OVERFLOW,
     C_REPLACED,
     C_NOT_PERIODIC,
-) = range(15)
-N_COUNTERS = 15
+    C_TAILS,
+) = range(16)
+N_COUNTERS = 16
 COUNTER_NAMES = (
     'on_events',
     'off_events',
@@ -103,6 +132,7 @@ COUNTER_NAMES = (
     'overflows',
     'edges_replaced',
     'events_not_periodic',
+    'edge_tails',
 )
 
 # Parameters (float64 vector) and their indices.
@@ -146,6 +176,7 @@ class KernelState:
     pend_ptr: I64 = field(init=False)  # head, tail
     counters: I64 = field(init=False)
     clock: I64 = field(init=False)  # latest event time processed
+    reach: I64 = field(init=False)  # largest recent edge footprint (half size, px), its time
 
     def __post_init__(self) -> None:
         gw, gh = self.width // BURST_CELL + 1, self.height // BURST_CELL + 1
@@ -170,6 +201,7 @@ class KernelState:
         self.pend_ptr = np.zeros(2, np.int64)
         self.counters = np.zeros(N_COUNTERS, np.int64)
         self.clock = np.full(1, np.iinfo(np.int64).min // 2, np.int64)
+        self.reach = np.array([0, NEVER], np.int64)
 
 
 @njit(cache=True)
@@ -392,7 +424,12 @@ def _offer(
     # The burst's pixel had an onset after the track's last edge that the track never saw
     # (dropped by the onset filter after a pause, or too weak): that was the LED's previous
     # edge. Taking it resynchronises at once, e.g. on the first SYNC after an idle gap.
-    if prev > ti[k, T_LAST] + params[P_PERIOD]:
+    # Likewise a seeking track started by a few stray pixels (a halo or noise just before the
+    # LED's edge) holds a wrong last edge: a burst far heavier than any it has seen knows
+    # better, e.g. the first SYNC of a close LED after a dark gap.
+    if prev > ti[k, T_LAST] + params[P_PERIOD] or (
+        ti[k, T_STATE] == SEEKING and prev > NEVER and w > 4.0 * typical
+    ):
         if ti[k, T_STATE] == IN_FRAME:
             counters[C_RESETS] += 1
             ti[k, T_STATE] = SEEKING
@@ -457,6 +494,76 @@ def _settle(
     return n_out
 
 
+@njit(cache=True, inline='always')
+def _blob_ext(k: int, ti: I64, tf: F64) -> int:
+    """Half size (px) of track ``k``'s edge footprint if it is an LED's blob, else 0."""
+    sx = ti[k, T_EX1] - ti[k, T_EX0]
+    sy = ti[k, T_EY1] - ti[k, T_EY0]
+    span = max(sx, sy)
+    if span < 1 or span > BLOB_MAX_CELLS or tf[k, TF_PW] < BLOB_DENSITY * (sx + 1) * (sy + 1):
+        return 0
+    return int(span * BURST_CELL // 2)
+
+
+@njit(cache=True)
+def _grow_footprint(
+    k: int, b: int, t: int, new_edge: bool, bi: I64, ti: I64, tf: F64, reach: I64, expire: float
+) -> None:
+    """Add burst ``b`` to track ``k``'s current edge footprint (a new edge starts afresh)."""
+    if new_edge:
+        ti[k, T_ESTART] = t
+        ti[k, T_EX0] = bi[b, B_X0]
+        ti[k, T_EX1] = bi[b, B_X1]
+        ti[k, T_EY0] = bi[b, B_Y0]
+        ti[k, T_EY1] = bi[b, B_Y1]
+    else:
+        ti[k, T_EX0] = min(ti[k, T_EX0], bi[b, B_X0])
+        ti[k, T_EX1] = max(ti[k, T_EX1], bi[b, B_X1])
+        ti[k, T_EY0] = min(ti[k, T_EY0], bi[b, B_Y0])
+        ti[k, T_EY1] = max(ti[k, T_EY1], bi[b, B_Y1])
+    # The search radius follows the largest footprint of the recent edges; it shrinks back
+    # once no edge that large has been seen for a track's lifetime.
+    ext = _blob_ext(k, ti, tf)
+    if ext >= reach[0] or t - reach[1] > expire:
+        reach[0] = ext
+        reach[1] = t
+
+
+@njit(cache=True)
+def _merge_bursts(keep: int, gone: int, bi: I64, bf: F64, bcells: I64) -> int:
+    """Move open burst ``gone``'s events and cells into the older ``keep``; return ``keep``."""
+    a = keep % MAX_BURSTS
+    z = gone % MAX_BURSTS
+    # Its cells all lie in its bounding box: they point to ``keep`` from now on.
+    for yy in range(bi[z, B_Y0], bi[z, B_Y1] + 1):
+        for xx in range(bi[z, B_X0], bi[z, B_X1] + 1):
+            if bcells[yy, xx] == gone:
+                bcells[yy, xx] = keep
+    bi[a, B_N] += bi[z, B_N]
+    bf[a, B_SX] += bf[z, B_SX]
+    bf[a, B_SY] += bf[z, B_SY]
+    bi[a, B_X0] = min(bi[a, B_X0], bi[z, B_X0])
+    bi[a, B_X1] = max(bi[a, B_X1], bi[z, B_X1])
+    bi[a, B_Y0] = min(bi[a, B_Y0], bi[z, B_Y0])
+    bi[a, B_Y1] = max(bi[a, B_Y1], bi[z, B_Y1])
+    bi[z, B_N] = 0
+    bf[z, B_SX] = 0.0
+    bf[z, B_SY] = 0.0
+    return keep
+
+
+@njit(cache=True)
+def _meet(a: int, z: int, bi: I64, bf: F64, bcells: I64, merge_dt: int) -> int:
+    """Two open bursts meet at an event; return the one it joins (``a``, or their merger).
+
+    Bursts that started together (both dense already: the caller checks) are one blob's edge
+    that began at several places at once: they merge. Others (other light) stay apart.
+    """
+    if abs(bi[a % MAX_BURSTS, B_T0] - bi[z % MAX_BURSTS, B_T0]) <= merge_dt:
+        return _merge_bursts(min(a, z), max(a, z), bi, bf, bcells)
+    return a
+
+
 # Inlined: the call would pass two dozen arrays, once per burst.
 @njit(cache=True, inline='always')
 def _close_burst(
@@ -469,6 +576,7 @@ def _close_burst(
     tb: U8,
     tcells: I64,
     free: I64,
+    reach: I64,
     params: F64,
     len_base: I64,
     len_off: I64,
@@ -482,6 +590,8 @@ def _close_burst(
     n_out: int,
 ) -> int:
     n = bi[b, B_N]
+    if n == 0:  # merged into an older burst, nothing came after
+        return n_out
     t = bi[b, B_T0]
     x = bf[b, B_SX] / n
     y = bf[b, B_SY] / n
@@ -492,29 +602,82 @@ def _close_burst(
     cy = min(max(int(y) // TRACK_CELL, 0), th - 1)
     gate = params[P_GATE]
     expire = params[P_EXPIRE]
+    period = params[P_PERIOD]
+    window = params[P_WINDOW]
+    noise_frac = params[P_NOISE_FRAC]
+    # A large blob's edge comes as several bursts: pixels farther from its centre respond
+    # later and keep firing through the pulse. A burst that starts within ``cluster`` of a
+    # track's edge, touches that edge's footprint and is not far heavier than the edge's
+    # burst is the same edge (not a next edge: those come (2 - tol) p apart; nor another
+    # LED: those are not synchronous; nor the real edge after a few stray pixels).
+    cluster = min(params[P_SETTLE] + window, (2.0 - params[P_TOL]) * period - window)
+    bx0, bx1, by0, by1 = bi[b, B_X0], bi[b, B_X1], bi[b, B_Y0], bi[b, B_Y1]
+    ext_b = min(max(bx1 - bx0, by1 - by0), BLOB_MAX_CELLS) * BURST_CELL // 2
+    # Large blobs widen the search: their centroid may lie far from a burst on their rim.
+    big = reach[0]
+    blobs = big > 0.5 * gate  # none recently: the plain search, no per-track blob tests
+    far = max(gate, big + 0.5 * gate)
+    if blobs:
+        far = max(far, big + ext_b + 2.0 * BURST_CELL)
+    r = max(1, (int(far) + TRACK_CELL - 1) // TRACK_CELL)
     best = -1
-    best_d = gate * gate
-    for yy in range(max(cy - 1, 0), min(cy + 2, th)):
-        for xx in range(max(cx - 1, 0), min(cx + 2, tw)):
+    best_d = np.inf
+    same = -1
+    for yy in range(max(cy - r, 0), min(cy + r + 1, th)):
+        for xx in range(max(cx - r, 0), min(cx + r + 1, tw)):
             k = tcells[yy, xx]
             while k >= 0:
                 nxt = ti[k, T_NEXT]
                 dt = t - ti[k, T_LAST]
                 if dt > expire:
                     _free_track(ti, tcells, free, k, tw)
-                else:
-                    px = tf[k, TF_X] + tf[k, TF_VX] * dt
-                    py = tf[k, TF_Y] + tf[k, TF_VY] * dt
-                    d = (px - x) ** 2 + (py - y) ** 2
-                    if d <= best_d:
-                        best_d = d
-                        best = k
+                    k = nxt
+                    continue
+                # Tails only for blobs wider than the plain gate's half: smaller ones need none,
+                # and near a flickering lamp they would take the LED's own bursts. Among the
+                # candidates, the edge claimed first (its earliest, brightest pixels) keeps it.
+                ext = _blob_ext(k, ti, tf) if blobs else 0
+                if (
+                    ext > 0.5 * gate
+                    and t - ti[k, T_ESTART] <= cluster
+                    and tf[k, TF_PW] >= noise_frac * w
+                    and bx0 <= ti[k, T_EX1] + 1
+                    and ti[k, T_EX0] <= bx1 + 1
+                    and by0 <= ti[k, T_EY1] + 1
+                    and ti[k, T_EY0] <= by1 + 1
+                    and (same < 0 or ti[k, T_ESTART] < ti[same, T_ESTART])
+                ):
+                    same = k
+                # The gate grows with the track's blob (its last edge's footprint).
+                g = max(gate, ext + 0.5 * gate)
+                px = tf[k, TF_X] + tf[k, TF_VX] * dt
+                py = tf[k, TF_Y] + tf[k, TF_VY] * dt
+                d = (px - x) ** 2 + (py - y) ** 2
+                if d <= g * g and d <= best_d:
+                    best_d = d
+                    best = k
                 k = nxt
+    if same >= 0:
+        counters[C_TAILS] += 1
+        # A tail keeps the edge's time and place; only a clearly heavier one may still replace
+        # a pending edge (the real edge after a few stray pixels).
+        if ti[same, T_PEND] != NO_PENDING and w > params[P_REPLACE] * tf[same, TF_PW]:
+            n_out = _offer(
+                same, t, t_now, x, y, w, bi[b, B_PREV], ti, tf, tb, params, len_base,
+                len_off, counters, pend_k, pend_t, pend_ptr, out_i, out_f, out_b, n_out,
+            )  # fmt: skip
+        _grow_footprint(same, b, t, False, bi, ti, tf, reach, expire)
+        _link(ti, tcells, same, tf[same, TF_X], tf[same, TF_Y], tw, th)
+        return n_out
     if best >= 0:
         n_out = _offer(
             best, t, t_now, x, y, w, bi[b, B_PREV], ti, tf, tb, params, len_base, len_off,
             counters, pend_k, pend_t, pend_ptr, out_i, out_f, out_b, n_out,
         )  # fmt: skip
+        if ti[best, T_PEND] == t:  # a new edge, or one that replaced a pending edge
+            _grow_footprint(
+                best, b, t, t - ti[best, T_ESTART] > cluster, bi, ti, tf, reach, expire
+            )
         _link(ti, tcells, best, tf[best, TF_X], tf[best, TF_Y], tw, th)
         return n_out
     # No track: start one. The burst's first pixel passed the onset filter, so it had an onset
@@ -530,6 +693,7 @@ def _close_burst(
         ti[k, T_LAST] = prev
         ti[k, T_CELL] = -1
         ti[k, T_NEXT] = -1
+        ti[k, T_ESTART] = NEVER
         tf[k, TF_X] = x
         tf[k, TF_Y] = y
         tf[k, TF_W] = w
@@ -539,6 +703,8 @@ def _close_burst(
             k, t, t_now, x, y, w, prev, ti, tf, tb, params, len_base, len_off,
             counters, pend_k, pend_t, pend_ptr, out_i, out_f, out_b, n_out,
         )  # fmt: skip
+        if ti[k, T_PEND] == t:
+            _grow_footprint(k, b, t, True, bi, ti, tf, reach, expire)
         _link(ti, tcells, k, tf[k, TF_X], tf[k, TF_Y], tw, th)
     return n_out
 
@@ -560,6 +726,7 @@ def run(
     tb: U8,
     tcells: I64,
     free: I64,
+    reach: I64,
     params: F64,
     len_base: I64,
     len_off: I64,
@@ -588,6 +755,7 @@ def run(
     tol = params[P_TOL]
     onset_gap = params[P_ONSET_GAP]
     due = params[P_SETTLE] + params[P_WINDOW]
+    merge_dt = window // 4
     height, width = last_on.shape
     gh, gw = bcells.shape
     n_out = 0
@@ -610,7 +778,7 @@ def run(
             if bi[b, B_T0] + window >= t:
                 break
             n_out = _close_burst(
-                b, t, bi, bf, ti, tf, tb, tcells, free, params,
+                b, t, bi, bf, ti, tf, tb, tcells, free, reach, params,
                 len_base, len_off, counters, pend_k, pend_t, pend_ptr, out_i, out_f, out_b,
                 n_out,
             )  # fmt: skip
@@ -650,21 +818,28 @@ def run(
         cx = x // BURST_CELL
         cy = y // BURST_CELL
         # Most events of a burst land in a cell that already holds it: look there first.
-        joined = bcells[cy, cx]
-        if joined < ring[0]:
-            joined = -1
+        own = bcells[cy, cx]
+        joined = own if own >= ring[0] else -1
+        if joined < 0:
             for yy in range(max(cy - 1, 0), min(cy + 2, gh)):
                 for xx in range(max(cx - 1, 0), min(cx + 2, gw)):
                     s = bcells[yy, xx]
-                    if s >= ring[0] and joined < 0:
+                    if s < ring[0] or s == joined:
+                        continue
+                    if joined < 0:
                         joined = s
+                    elif (
+                        bi[s % MAX_BURSTS, B_N] >= BLOB_SEED
+                        and bi[joined % MAX_BURSTS, B_N] >= BLOB_SEED
+                    ):
+                        joined = _meet(joined, s, bi, bf, bcells, merge_dt)
         if joined < 0:
             if ring[1] - ring[0] >= MAX_BURSTS:
                 # Ring full (a storm of events): close the oldest burst early.
                 counters[C_OVERFLOW] += 1
                 b = ring[0] % MAX_BURSTS
                 n_out = _close_burst(
-                    b, t, bi, bf, ti, tf, tb, tcells, free, params,
+                    b, t, bi, bf, ti, tf, tb, tcells, free, reach, params,
                     len_base, len_off, counters, pend_k, pend_t, pend_ptr, out_i, out_f, out_b,
                     n_out,
                 )  # fmt: skip
@@ -675,6 +850,10 @@ def run(
             bi[b, B_PREV] = prev_onset[y, x]
             bi[b, B_N] = 0
             bi[b, B_SEQ] = joined
+            bi[b, B_X0] = cx
+            bi[b, B_X1] = cx
+            bi[b, B_Y0] = cy
+            bi[b, B_Y1] = cy
             bf[b, B_SX] = 0.0
             bf[b, B_SY] = 0.0
             ring[1] += 1
@@ -682,7 +861,12 @@ def run(
         bi[b, B_N] += 1
         bf[b, B_SX] += x + 0.5
         bf[b, B_SY] += y + 0.5
-        bcells[cy, cx] = joined
+        if own != joined:  # the burst claims a cell: its footprint grows
+            bcells[cy, cx] = joined
+            bi[b, B_X0] = min(bi[b, B_X0], cx)
+            bi[b, B_X1] = max(bi[b, B_X1], cx)
+            bi[b, B_Y0] = min(bi[b, B_Y0], cy)
+            bi[b, B_Y1] = max(bi[b, B_Y1], cy)
         i += 1
     if i == n:
         while ring[0] < ring[1]:
@@ -690,7 +874,7 @@ def run(
             if bi[b, B_T0] + window >= t_end or n_out >= limit:
                 break
             n_out = _close_burst(
-                b, t_end, bi, bf, ti, tf, tb, tcells, free, params,
+                b, t_end, bi, bf, ti, tf, tb, tcells, free, reach, params,
                 len_base, len_off, counters, pend_k, pend_t, pend_ptr, out_i, out_f, out_b,
                 n_out,
             )  # fmt: skip

@@ -286,7 +286,7 @@ class EventPublisherNode(Node):
         self._geometry = (self._sim.width, self._sim.height)
         if self._calibration is None:
             self._calibration = self._sim.calibration()
-        self.create_subscription(WorldStateMsg, cfg.world_topic, self._on_world, 10)
+        self.create_subscription(WorldStateMsg, cfg.world_topic, self._on_world, 200)
         self._state = 'streaming'
         self._publish_info()
 

@@ -97,7 +97,9 @@ class UsbCamNode(Node):
                                      cfg.hfov_deg)  # fmt: skip
             if self._calibration is None:
                 self._calibration = self._sim.calibration()
-            self.create_subscription(WorldStateMsg, cfg.world_topic, self._on_world, 10)
+            # Deep: in real time a window comes in slices of 5 ms, and a SENSE request must not
+            # be pushed out of the queue by them while the executor is busy.
+            self.create_subscription(WorldStateMsg, cfg.world_topic, self._on_world, 200)
             hardware_id = f'sim robot {cfg.sim_robot}'
         else:
             self._camera = ReconnectingCamera(self._make_source(cfg), cfg.reconnect_min_s,

@@ -150,7 +150,10 @@ class WorldNode(Node):
         self._last: StepRecord | None = None
         self._since: dict[int, tuple[bytes, int]] = {}  # robot -> (frame, start) on its LEDs
         self._step_pub = self.create_publisher(Step, '/step', RELIABLE)
-        self._state_pub = self.create_publisher(WorldStateMsg, '/world/state', RELIABLE)
+        # Deep: real time sends a window in slices of 5 ms; none may be dropped unread.
+        deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                          reliability=ReliabilityPolicy.RELIABLE)  # fmt: skip
+        self._state_pub = self.create_publisher(WorldStateMsg, '/world/state', deep)
         self._clock_pub = self.create_publisher(Clock, '/clock', 10)
         for n in self._robots:
             ns = namespace(n)
@@ -318,6 +321,12 @@ class WorldNode(Node):
                 self._obs = {}
             phases = timing.first_phases(t) if k == 0 else timing.phases(t)
             record = self._step(episode, k, phases)
+            if not self._cfg.lockstep:
+                # Real time: the robots have until the next step's start to decide.
+                end = phases.start + timing.period_ns
+                if k == 0:
+                    end = phases.exchange_end + round(timing.decide_s * 1e9)
+                self._set_time(end)
             # Decide: the observation and the next command of every robot.
             self._wait(f'episode {episode} step {k} observation',
                        lambda n, k=k: self._obs_step(n) == k, record)  # fmt: skip

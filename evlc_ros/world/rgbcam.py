@@ -96,7 +96,10 @@ class SimRgbCamera:
         yy, xx = np.mgrid[0 : self.height, 0 : self.width].astype(np.float32)
         rr = ((xx - cx) / (self.width / 2)) ** 2 + ((yy - cy) / (self.width / 2)) ** 2
         vig = 1.0 - 0.12 * rr
-        vig[:, np.abs(self._off) > math.radians(self.hfov_deg / 2 - edge_mask_deg)] = 0.0
+        # A column is masked when all of it lies beyond the limit: its inner edge, half a
+        # pixel towards the centre (the column holding the env's outermost ray stays).
+        inner = np.arctan(np.maximum(np.abs(cx - u) - 0.5, 0.0) / fx)
+        vig[:, inner > math.radians(self.hfov_deg / 2 - edge_mask_deg)] = 0.0
         self._vignette = vig.astype(np.float32)[..., None]
 
     def calibration(self) -> Calibration:

@@ -145,7 +145,7 @@ class WorldRun:
 
     def __init__(self, config: WorldConfig) -> None:
         self.config = config
-        self.env = SimpleSwingEnv(config.mode)
+        self.env = SimpleSwingEnv(config.mode, max_steps=config.steps)
         self.episode = -1
         self.step = 0
         self.env_obs: dict[str, FloatArray] = {}

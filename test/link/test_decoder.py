@@ -206,3 +206,42 @@ def test_frames_after_an_idle_gap_decode() -> None:
     )
     out, _ = _decode(ev)
     assert [f.seq for f in out] == [1000, 1001]
+
+
+@pytest.mark.parametrize(('dist_m', 'off_m'), [(0.07, 0.0), (0.09, 0.027), (0.12, 0.0)])
+def test_a_close_led_is_one_large_blob_and_decodes(dist_m: float, off_m: float) -> None:
+    # A robot's LED 4-9 cm from the camera fills a 25-50 px blob (200-700 k events a window);
+    # each edge reaches the halo later and keeps firing through the pulse, in several bursts
+    # that must stay one track and one edge.
+    from evlc_ros.world.eventcam import SimEventCamera
+    from evlc_ros.world.state import Disc, LedPlay, Phase, WorldState
+
+    me, other = Disc(1, 0.0, 0.0, yaw_deg=0.0), Disc(2, dist_m, off_m, yaw_deg=180.0)
+    raw = pack(Frame(2, 7, SwingMessage(90.0, 0b101, 0)))
+    t = 10**9
+    st = WorldState(0, 0, Phase.WINDOW, t, t + 29_600_000, 3, (me, other), (),
+                    (LedPlay(2, t, 100, 100, raw),))  # fmt: skip
+    cam = SimEventCamera(1)
+    ev = cam.simulate(st)
+    on = ev[ev['p'] == 1]
+    assert np.count_nonzero(np.bincount(on['x']) > 50) >= 20  # the blob is large
+    dec = LinkDecoder(cam.decoder_config(100))
+    out = dec.feed(ev, t_end_us=st.end_ns // 1000)
+    assert [(f.sender, f.seq, f.leds) for f in out] == [(2, 7, 1)]
+    assert dec.counters['tracks_created'] <= 8  # not one per piece of the blob
+    assert dec.counters['edge_tails'] > 0
+
+
+def test_a_large_blob_does_not_swallow_a_neighbour() -> None:
+    # A 12 px-radius blob whose pixels respond over 100 us (several bursts per edge) and a
+    # small LED of another transmitter 28 px away, playing out of phase: both decode.
+    rng = np.random.default_rng(14)
+    a = edge_schedule(_frames(5, 4), CODE, t0_us=500)
+    b = edge_schedule(_frames(6, 4), CODE, t0_us=537)
+    big = led_events(a.t_us, a.level, 300, 300, rng, radius=12.0, jitter_us=40.0)
+    small = led_events(b.t_us, b.level, 328, 300, rng, radius=1.5)
+    out, dec = _decode(merge(big, small))
+    assert sorted({f.sender for f in out}) == [5, 6]
+    assert len(out) == len(a.frame_ends_us) + len(b.frame_ends_us)
+    assert all(f.leds == 1 for f in out)
+    assert dec.counters['edge_tails'] > 0
