@@ -8,19 +8,19 @@ ROS-free. One pass over time-ordered events, no per-event Python:
    dropped at once, before they cost anything else.
 1. **Bursts.** An LED's rising edge makes every pixel of its image fire ON events within a few
    tens of microseconds. ON events are joined into a burst when an open burst lies in the same
-   or a neighbouring cell of a fine grid (``BURST_CELL`` px), and two open bursts that meet
-   are merged (a large blob's edge starts at several places at once); a burst closes
-   ``burst_window`` after its first event. Its time is its first event's (the earliest, least
-   delayed pixel), its place the centroid, its weight the event count, its footprint the
-   cells' bounding box. OFF events are not needed.
+   or a neighbouring cell of a fine grid (``BURST_CELL`` px), and two dense open bursts that
+   started together and meet are merged (a large blob's edge starts at several places at once);
+   a burst closes ``burst_window`` after its first event. Its time is its first event's (the
+   earliest, least delayed pixel), its place the centroid, its weight the event count, its
+   footprint the cells' bounding box. OFF events are not needed.
 2. **Tracks.** A closed burst that starts soon after a track's edge (within settle + window)
-   and touches that edge's footprint is the same edge's tail (a large, close LED: its halo
-   responds later and its pixels fire through the pulse), so a blob stays one track with one
-   edge time. Any other burst is given to the nearest track (coarse grid, ``TRACK_CELL`` px,
-   position predicted with the track's velocity) within the gate, which widens with the
-   track's footprint, else it starts a track whose last edge is the previous onset of the
-   burst's first pixel. A burst much lighter than the track's usual ones is noise inside the
-   gate and is ignored; one too soon after the last edge likewise.
+   and touches that edge's footprint, when that is a large dense blob, is the same edge's tail
+   (a close LED: its halo responds later and its pixels fire through the pulse), so a blob
+   stays one track with one edge time. Any other burst is given to the nearest track (coarse
+   grid, ``TRACK_CELL`` px, position predicted with the track's velocity) within the gate,
+   which widens with the track's footprint, else it starts a track whose last edge is the
+   previous onset of the burst's first pixel. A burst much lighter than the track's usual ones
+   is noise inside the gate and is ignored; one too soon after the last edge likewise.
 3. **Line code.** The interval since the track's last edge, in base periods, is quantized
    (2..5 symbols, 6 SYNC, anything else resets the track); symbols pack into bytes, and the
    frame's length is known from its first bytes (tables built from frame.py, so the layout is

@@ -364,8 +364,10 @@ class WorldNode(Node):
         self._state_pub.publish(world_state_to_msg(run.state(Phase.SENSE, ph.sense, ph.sense)))
         self._wait(f'episode {episode} step {k} frame 1',
                    lambda n: self._frame(n) != frames[n], record)  # fmt: skip
-        self._window(ph.sense, ph.identify_end)
+        # What plays now, taken before the window goes out: a fast robot's frame 2 may come
+        # back before this thread runs again.
         frames = {n: self._frame(n) for n in self._robots}
+        self._window(ph.sense, ph.identify_end)
         self._wait(f'episode {episode} step {k} frame 2',
                    lambda n: self._frame(n) != frames[n], record)  # fmt: skip
         self._window(ph.identify_end, ph.exchange_end)
