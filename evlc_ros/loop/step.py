@@ -45,8 +45,12 @@ class StepTiming:
             ``MAX_TURN_DEG`` turn at it.
         latency_s: allowance per window for the host -> M5Stick -> LED start latency (real
             time) and the decoder's last-edge settle.
-        window_s: length of each of the two windows; 0: one worst-case frame plus
-            ``latency_s`` (the LEDs start the new frame when it arrives, so one play fits).
+        window_s: length of each of the two windows; 0: ``plays`` worst-case frames plus
+            ``latency_s``.
+        plays: frames a window holds at least (window_s 0). Two: the LEDs start the new
+            frame at once (within 6 periods), so one play always fits, and the second is a
+            retry for a play the decoder missed (measured on the graph: 96.9 % of the frames
+            in view decoded with one, 100 % with two).
         decide_s: real time only: allowance after the exchange window for decode,
             integrate and decide before the next step starts.
         frame_bytes: the longest frame sent (``SWING_FRAME_BYTES``; + 4 with a MAC).
@@ -58,12 +62,15 @@ class StepTiming:
     window_s: float = 0.0
     decide_s: float = 0.025
     frame_bytes: int = SWING_FRAME_BYTES
+    plays: int = 2
 
     def __post_init__(self) -> None:
         if self.base_period_us <= 0:
             raise ValueError(f'base_period_us must be > 0, got {self.base_period_us}')
         if self.servo_speed_dps <= 0:
             raise ValueError(f'servo_speed_dps must be > 0, got {self.servo_speed_dps}')
+        if self.plays < 1:
+            raise ValueError(f'plays must be >= 1, got {self.plays}')
         if min(self.latency_s, self.window_s, self.decide_s) < 0:
             raise ValueError('latency_s, window_s and decide_s must be >= 0')
         if 0 < self.window_s * 1e6 < worst_frame_us(self.base_period_us, self.frame_bytes):
@@ -87,9 +94,8 @@ class StepTiming:
         """Length of each window."""
         if self.window_s > 0:
             return round(self.window_s * NS_PER_S)
-        return worst_frame_us(self.base_period_us, self.frame_bytes) * NS_PER_US + round(
-            self.latency_s * NS_PER_S
-        )
+        frames = self.plays * worst_frame_us(self.base_period_us, self.frame_bytes)
+        return frames * NS_PER_US + round(self.latency_s * NS_PER_S)
 
     @property
     def period_ns(self) -> int:

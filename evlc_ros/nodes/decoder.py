@@ -89,6 +89,7 @@ class DecoderNode(Node):
         self._intrinsics: Intrinsics | None = None
         self._evt3: Evt3Decoder | None = None
         self._link = self._make_decoder(self._params.config)
+        self._warm_up()
         self._last_seq: int | None = None
         self._progress_ns = -1  # event time (ROS ns) of the last vlc/frames message
         self._stats: Counter[str] = Counter()
@@ -105,6 +106,18 @@ class DecoderNode(Node):
         self._debug_timer = None
         self._set_debug_timer(self._params.config)
         self._diag = Diagnostics(self, self._report)
+
+    def _warm_up(self) -> None:
+        """Run the EVT3 and link kernels once: numba loads them on the first call (~1 s)."""
+        from evlc_ros.events.evt3 import Evt3Encoder
+        from evlc_ros.events.types import EVENT_DTYPE
+
+        ev = np.zeros(64, EVENT_DTYPE)
+        ev['t'] = np.arange(64) * 50
+        ev['p'] = np.arange(64) % 2
+        data = Evt3Encoder(64, 64).encode(ev)
+        Evt3Decoder(64, 64).feed(data)
+        self._make_decoder(self._params.config, 64, 64).feed(ev, t_end_us=int(ev['t'][-1]))
 
     # -- parameters -------------------------------------------------------------------------
     def _check(self, cfg: DecoderNodeConfig) -> None:

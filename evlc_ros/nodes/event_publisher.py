@@ -281,6 +281,16 @@ class EventPublisherNode(Node):
         kw: dict[str, Any] = {}
         if cfg.sim_background_rate_hz >= 0:
             kw['background_rate_hz'] = cfg.sim_background_rate_hz
+        # Warm up (numba's cached kernels load on the first call, ~1 s): at start, not in the
+        # first window, where it would stall the robot's heartbeats to its M5Stick.
+        from evlc_ros.world.state import Phase
+        from evlc_ros.world.world import WorldConfig, WorldRun
+
+        warm = WorldRun(WorldConfig(episodes=1, steps=1))
+        warm.reset(0)
+        probe = SimEventCamera(cfg.sim_robot, **kw)
+        events = probe.simulate(warm.state(Phase.WINDOW, 1_000_000_000, 1_002_000_000))
+        Evt3Encoder(probe.width, probe.height).encode(events)
         self._sim = SimEventCamera(cfg.sim_robot, **kw)
         self._sim_encoder = Evt3Encoder(self._sim.width, self._sim.height)
         self._geometry = (self._sim.width, self._sim.height)

@@ -38,8 +38,10 @@ class StepClockConfig:
                                    min_value=1.0, max_value=10_000.0, read_only=True)  # fmt: skip
     latency_s: float = param(0.005, 'per-window latency allowance, s', min_value=0.0,
                              max_value=10.0, read_only=True)  # fmt: skip
-    window_s: float = param(0.0, 'window length, s (0: one worst-case frame + latency_s)',
+    window_s: float = param(0.0, 'window length, s (0: plays worst-case frames + latency_s)',
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
+    plays: int = param(2, 'frames a window holds at least (window_s 0)', min_value=1,
+                       max_value=100, read_only=True)  # fmt: skip
     decide_s: float = param(0.025, 'decide allowance after the windows, s', min_value=0.0,
                             max_value=60.0, read_only=True)  # fmt: skip
     steps: int = param(20, 'turns per episode', min_value=1, max_value=1_000_000,
@@ -50,7 +52,7 @@ class StepClockConfig:
     def timing(self) -> StepTiming:
         """The step timing these parameters give."""
         return StepTiming(self.base_period_us, self.servo_speed_dps, self.latency_s,
-                          self.window_s, self.decide_s)  # fmt: skip
+                          self.window_s, self.decide_s, plays=self.plays)  # fmt: skip
 
     def __post_init__(self) -> None:
         self.timing()

@@ -97,6 +97,7 @@ class UsbCamNode(Node):
                                      cfg.hfov_deg)  # fmt: skip
             if self._calibration is None:
                 self._calibration = self._sim.calibration()
+            self._warm_up()
             # Deep: in real time a window comes in slices of 5 ms, and a SENSE request must not
             # be pushed out of the queue by them while the executor is busy.
             self.create_subscription(WorldStateMsg, cfg.world_topic, self._on_world, 200)
@@ -165,6 +166,15 @@ class UsbCamNode(Node):
         self._pub.publish(msg)
         self._info_pub.publish(self._info(stamp, frame.image.shape[1], frame.image.shape[0]))
         self._frames += 1
+
+    def _warm_up(self) -> None:
+        """Render once at start, so the first step does not pay for it."""
+        from evlc_ros.world.state import Phase
+        from evlc_ros.world.world import WorldConfig, WorldRun
+
+        warm = WorldRun(WorldConfig(episodes=1, steps=1))
+        warm.reset(0)
+        self._sim.render(warm.state(Phase.SENSE, 0, 0), np.random.default_rng(0))
 
     def _on_world(self, msg: WorldStateMsg) -> None:
         if msg.phase != WorldStateMsg.SENSE:

@@ -85,8 +85,10 @@ class WorldNodeConfig:
                                    max_value=10_000.0, read_only=True)  # fmt: skip
     latency_s: float = param(0.005, 'per-window latency allowance, s', min_value=0.0,
                              max_value=10.0, read_only=True)  # fmt: skip
-    window_s: float = param(0.0, 'window length, s (0: one worst-case frame + latency_s)',
+    window_s: float = param(0.0, 'window length, s (0: plays worst-case frames + latency_s)',
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
+    plays: int = param(2, 'frames a window holds at least (window_s 0)', min_value=1,
+                       max_value=100, read_only=True)  # fmt: skip
     decide_s: float = param(0.025, 'real time: decide allowance after the windows, s',
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
     slice_ms: float = param(5.0, 'real time: windows are simulated in slices this long, ms',
@@ -95,6 +97,11 @@ class WorldNodeConfig:
                                      min_value=0.1, max_value=3600.0, read_only=True)  # fmt: skip
     device_dir: str = param('/tmp/evlc_world', 'where the pty links of the devices go',
                             read_only=True)  # fmt: skip
+    m5stick_heartbeat_timeout_s: float = param(
+        5.0, 'the simulated sticks go dark after this long without the host (the firmware: 1 s; '
+        'longer here so that a lockstep run does not depend on the load)', min_value=0.1,
+        max_value=3600.0, read_only=True,
+    )  # fmt: skip
     record_path: str = param('', 'JSON lines of the step records (empty: none)',
                              read_only=True)  # fmt: skip
     wait_for_robots_s: float = param(120.0, 'how long to wait for every robot to come up, s',
@@ -113,6 +120,7 @@ class WorldNodeConfig:
         timing = StepTiming(
             base_period_us=self.base_period_us, servo_speed_dps=self.servo_speed_dps,
             latency_s=self.latency_s, window_s=self.window_s, decide_s=self.decide_s,
+            plays=self.plays,
         )  # fmt: skip
         return WorldConfig(
             n_robots=self.n_robots, mode=Mode(self.mode), seed=self.seed,
@@ -162,7 +170,11 @@ class WorldNode(Node):
             self.create_subscription(Observation, f'{ns}/observation', self._observer(n),
                                      RELIABLE)  # fmt: skip
         root = Path(cfg.device_dir)
-        self.sticks = {n: SimM5Stick(root / f'robot{n}' / 'm5stick') for n in self._robots}
+        self.sticks = {
+            n: SimM5Stick(root / f'robot{n}' / 'm5stick',
+                          heartbeat_timeout_s=cfg.m5stick_heartbeat_timeout_s)
+            for n in self._robots
+        }  # fmt: skip
         self.servos = {
             n: SimServo(root / f'robot{n}' / 'servo', speed_dps=cfg.servo_speed_dps,
                         max_speed_dps=cfg.servo_speed_dps, clock=self._device_clock,
