@@ -40,7 +40,7 @@ class PolicySwapNode(Node):
         super().__init__('policy_swap', **kwargs)
         self._params = ParamBinding(self, PolicySwapConfig)
         cfg = self._params.config
-        self._clients = {
+        self._param_clients = {
             n: self.create_client(SetParameters, f'{namespace(n)}/policypi/set_parameters')
             for n in range(1, cfg.robots + 1)
         }
@@ -56,7 +56,7 @@ class PolicySwapNode(Node):
         self._done = True
         value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=cfg.policy_path)
         req = SetParameters.Request(parameters=[Parameter(name='policy_path', value=value)])
-        for n, client in self._clients.items():
+        for n, client in self._param_clients.items():
             if not client.service_is_ready():
                 self.get_logger().error(f'robot{n}/policypi has no parameter service')
                 continue
