@@ -48,11 +48,11 @@ class M5StickLink:
         self._clock = clock
         self._port: Any = None
         self._seq = 0
-        self._buf = b''
         self._last_sent = -1e9
         self._next_open = 0.0
         self._backoff = 0.1
         self.stats: Counter[str] = Counter()
+        self._lines = proto.LineReader(self.stats)
         self.last_error = ''
         self.device_state: tuple[str, ...] = ()
 
@@ -89,7 +89,7 @@ class M5StickLink:
             self._failed_open(str(exc))
             return False
         self._port = port
-        self._buf = b''
+        self._lines.clear()
         self._backoff = 0.1
         self.stats['opens'] += 1
         return True
@@ -121,24 +121,7 @@ class M5StickLink:
         except (serial.SerialException, OSError) as exc:
             self._lost(exc)
             return []
-        self._buf += chunk
-        out = []
-        while b'\n' in self._buf:
-            line, self._buf = self._buf.split(b'\n', 1)
-            try:
-                msg = proto.parse_line(line)
-            except proto.ProtocolError:
-                self.stats['bad_lines'] += 1
-                continue
-            if msg is None:
-                if line.strip():
-                    self.stats['garbage_lines'] += 1
-                continue
-            out.append(msg)
-        if len(self._buf) > proto.MAX_LINE:  # a line that never ends: noise
-            self.stats['garbage_lines'] += 1
-            self._buf = b''
-        return out
+        return self._lines.feed(chunk)
 
     def _handle(self, msg: proto.Message) -> None:
         if msg.verb == proto.STATE:

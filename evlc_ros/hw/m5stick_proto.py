@@ -11,6 +11,7 @@ is not a message and is ignored, so a device can print freely before it speaks.
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 
 PROTO_VERSION = 1
@@ -116,3 +117,43 @@ def parse_tx(msg: Message) -> tuple[bytes, int, int]:
     if not 10 <= period <= 1_000_000 or not 1 <= pulse < 2 * period or not frame:
         raise ProtocolError(f'TX timing or frame out of range: {period} us, {pulse} us')
     return frame, period, pulse
+
+
+class LineReader:
+    """Host side: bytes read off the line -> complete messages; noise counted and dropped.
+
+    Shared by every host link that speaks this framing (the M5Stick's, the servo's).
+
+    Args:
+        stats: where ``bad_lines`` (message-shaped, bad checksum) and ``garbage_lines``
+            (anything else not blank, and lines that never end) are counted.
+    """
+
+    def __init__(self, stats: Counter[str]) -> None:
+        self.stats = stats
+        self._buf = b''
+
+    def clear(self) -> None:
+        """Forget a partial line (a reopened port)."""
+        self._buf = b''
+
+    def feed(self, chunk: bytes) -> list[Message]:
+        """Take the next bytes; return the messages they complete."""
+        self._buf += chunk
+        out = []
+        while b'\n' in self._buf:
+            line, self._buf = self._buf.split(b'\n', 1)
+            try:
+                msg = parse_line(line)
+            except ProtocolError:
+                self.stats['bad_lines'] += 1
+                continue
+            if msg is None:
+                if line.strip():
+                    self.stats['garbage_lines'] += 1
+                continue
+            out.append(msg)
+        if len(self._buf) > MAX_LINE:  # a line that never ends: noise
+            self.stats['garbage_lines'] += 1
+            self._buf = b''
+        return out

@@ -136,7 +136,6 @@ class ServoLink:
         self.set_limits(min_deg, max_deg)
         self._port: Any = None
         self._seq = 0
-        self._buf = b''
         self._next_open = 0.0
         self._backoff = 0.1
         self._info: proto.Info | None = None
@@ -145,6 +144,7 @@ class ServoLink:
         self._settled_pending: float | None = None
         self._state: ServoState | None = None
         self.stats: Counter[str] = Counter()
+        self._lines = proto.LineReader(self.stats)
         self.last_error = ''
 
     # -- what is known ----------------------------------------------------------------------
@@ -219,7 +219,7 @@ class ServoLink:
             self.stats['open_failures'] += 1
             return False
         self._port = port
-        self._buf = b''
+        self._lines.clear()
         reply = self._exchange(proto.HELLO)
         if reply is None:
             self.close()
@@ -272,24 +272,7 @@ class ServoLink:
         except (serial.SerialException, OSError) as exc:
             self._lost(exc)
             return []
-        self._buf += chunk
-        out = []
-        while b'\n' in self._buf:
-            line, self._buf = self._buf.split(b'\n', 1)
-            try:
-                msg = proto.parse_line(line)
-            except proto.ProtocolError:
-                self.stats['bad_lines'] += 1
-                continue
-            if msg is None:
-                if line.strip():
-                    self.stats['garbage_lines'] += 1
-                continue
-            out.append(msg)
-        if len(self._buf) > proto.MAX_LINE:  # a line that never ends: noise
-            self.stats['garbage_lines'] += 1
-            self._buf = b''
-        return out
+        return self._lines.feed(chunk)
 
     def _handle(self, msg: proto.Message) -> None:
         """An unsolicited message, or a reply that came too late."""

@@ -32,7 +32,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from evlc_ros.hw.m5stick_proto import MAX_LINE, Message, ProtocolError, crc8, parse_line
+from evlc_ros.hw.m5stick_proto import (
+    MAX_LINE,
+    LineReader,
+    Message,
+    ProtocolError,
+    crc8,
+    parse_line,
+)
 from evlc_ros.loop.step import StepTiming
 
 __all__ = [
@@ -54,6 +61,7 @@ __all__ = [
     'TRIES',
     'Done',
     'Info',
+    'LineReader',
     'Message',
     'Position',
     'ProtocolError',
