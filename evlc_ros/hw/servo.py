@@ -188,10 +188,7 @@ class ServoLink:
         Raises:
             ValueError: ``min_deg`` is not below ``max_deg``.
         """
-        lo, hi = max(min_deg, proto.MIN_DEG), min(max_deg, proto.MAX_DEG)
-        if not lo < hi:
-            raise ValueError(f'min_deg {min_deg} must be below max_deg {max_deg}')
-        self._min, self._max = lo, hi
+        self._min, self._max = proto.travel_limits(min_deg, max_deg)
 
     def clip(self, deg: float) -> float:
         """``deg`` clipped to the host's limits and the device's, at the line's resolution."""

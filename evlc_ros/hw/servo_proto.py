@@ -74,6 +74,7 @@ __all__ = [
     'parse_pos',
     'parse_speed',
     'quantize',
+    'travel_limits',
 ]
 
 PROTO_VERSION = 1
@@ -99,6 +100,18 @@ DEFAULT_SPEED_DPS = StepTiming().servo_speed_dps
 #: Host: how long to wait for each reply, and how many tries per command.
 ACK_TIMEOUT_S = 0.1
 TRIES = 3
+
+
+def travel_limits(min_deg: float, max_deg: float) -> tuple[float, float]:
+    """Travel limits ``(lo, hi)`` within the protocol's 0..180 degrees.
+
+    Raises:
+        ValueError: ``min_deg`` is not below ``max_deg``.
+    """
+    lo, hi = max(min_deg, MIN_DEG), min(max_deg, MAX_DEG)
+    if not lo < hi:
+        raise ValueError(f'min_deg {min_deg} must be below max_deg {max_deg}')
+    return lo, hi
 
 
 def fmt_deg(deg: float) -> str:
