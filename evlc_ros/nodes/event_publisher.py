@@ -284,12 +284,10 @@ class EventPublisherNode(Node):
         # Warm up (numba's cached kernels load on the first call, ~1 s): at start, not in the
         # first window, where it would stall the robot's heartbeats to its M5Stick.
         from evlc_ros.world.state import Phase
-        from evlc_ros.world.world import WorldConfig, WorldRun
+        from evlc_ros.world.world import sample_state
 
-        warm = WorldRun(WorldConfig(episodes=1, steps=1))
-        warm.reset(0)
         probe = SimEventCamera(cfg.sim_robot, **kw)
-        events = probe.simulate(warm.state(Phase.WINDOW, 1_000_000_000, 1_002_000_000))
+        events = probe.simulate(sample_state(Phase.WINDOW, 1_000_000_000, 1_002_000_000))
         Evt3Encoder(probe.width, probe.height).encode(events)
         self._sim = SimEventCamera(cfg.sim_robot, **kw)
         self._sim_encoder = Evt3Encoder(self._sim.width, self._sim.height)

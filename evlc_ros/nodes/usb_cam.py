@@ -170,11 +170,9 @@ class UsbCamNode(Node):
     def _warm_up(self) -> None:
         """Render once at start, so the first step does not pay for it."""
         from evlc_ros.world.state import Phase
-        from evlc_ros.world.world import WorldConfig, WorldRun
+        from evlc_ros.world.world import sample_state
 
-        warm = WorldRun(WorldConfig(episodes=1, steps=1))
-        warm.reset(0)
-        self._sim.render(warm.state(Phase.SENSE, 0, 0), np.random.default_rng(0))
+        self._sim.render(sample_state(Phase.SENSE, 0, 0), np.random.default_rng(0))
 
     def _on_world(self, msg: WorldStateMsg) -> None:
         if msg.phase != WorldStateMsg.SENSE:

@@ -155,7 +155,6 @@ class WorldNode(Node):
         self._commands: dict[int, tuple[int, float]] = dict.fromkeys(self._robots, (0, 0.0))
         self._obs: dict[int, Any] = {}
         self._stats = {'steps': 0, 'episodes': 0, 'stalls': 0}
-        self._last: StepRecord | None = None
         self._since: dict[int, tuple[bytes, int]] = {}  # robot -> (frame, start) on its LEDs
         self._step_pub = self.create_publisher(Step, '/step', RELIABLE)
         # Deep: real time sends a window in slices of 5 ms; none may be dropped unread.
@@ -232,8 +231,11 @@ class WorldNode(Node):
             servo.poll()
 
     # -- barriers ---------------------------------------------------------------------------
-    def _wait(self, what: str, ready: Callable[[int], bool], record: StepRecord | None) -> None:
-        """Lockstep: wait until ``ready(n)`` for every robot (or the timeout, reported)."""
+    def _wait(self, phase: str, ready: Callable[[int], bool], record: StepRecord) -> None:
+        """Lockstep: wait until ``ready(n)`` for every robot (or the timeout, reported).
+
+        The wait's wall time goes into ``record.phase_ms[phase]``.
+        """
         if not self._cfg.lockstep:
             return
         t0 = time.monotonic()
@@ -241,19 +243,16 @@ class WorldNode(Node):
         while not self._stop.is_set():
             missing = [n for n in self._robots if not ready(n)]
             if not missing:
-                if record is not None:
-                    key = what.rsplit(' ', 2)[-2:] if 'frame' in what else what.split()[-1:]
-                    record.phase_ms[' '.join(key)] = round((time.monotonic() - t0) * 1e3, 2)
+                record.phase_ms[phase] = round((time.monotonic() - t0) * 1e3, 2)
                 return
             left = deadline - time.monotonic()
             if left <= 0:
-                text = (
-                    f'{what}: robots {missing} did not answer in {self._cfg.barrier_timeout_s} s'
-                )
+                limit = self._cfg.barrier_timeout_s
+                text = (f'episode {record.episode} step {record.step} {phase}: robots {missing} '
+                        f'did not answer in {limit} s')  # fmt: skip
                 self.get_logger().error(text + '; going on without them')
                 self._stats['stalls'] += 1
-                if record is not None:
-                    record.stalls.append(text)
+                record.stalls.append(text)
                 return
             with self._lock:
                 self._lock.wait(min(left, 0.001))
@@ -340,10 +339,8 @@ class WorldNode(Node):
                     end = phases.exchange_end + round(timing.decide_s * 1e9)
                 self._set_time(end)
             # Decide: the observation and the next command of every robot.
-            self._wait(f'episode {episode} step {k} observation',
-                       lambda n, k=k: self._obs_step(n) == k, record)  # fmt: skip
-            self._wait(f'episode {episode} step {k} command',
-                       lambda n, c=commands: self._commands[n][0] > c[n], record)  # fmt: skip
+            self._wait('observation', lambda n, k=k: self._obs_step(n) == k, record)
+            self._wait('command', lambda n, c=commands: self._commands[n][0] > c[n], record)
             self._score(record)
             record.wall_ms = (time.monotonic() - wall0) * 1e3
             self._emit(record)
@@ -364,8 +361,7 @@ class WorldNode(Node):
         self._step_pub.publish(step_to_msg(episode, k, ph, cfg.base_period_us, str(cfg.mode)))
         stub = StepRecord(episode, k, run.angles, [], 0)
         if k > 0:
-            self._wait(f'episode {episode} step {k} turntable MOVE',
-                       lambda n: self.servos[n].moves > moves[n], stub)  # fmt: skip
+            self._wait('MOVE', lambda n: self.servos[n].moves > moves[n], stub)
         self._set_time(ph.sense)
         if k > 0:
             run.turn([self.servos[n].angle for n in self._robots])
@@ -374,14 +370,12 @@ class WorldNode(Node):
         # Sense, then the two windows, each waiting for every robot's new frame.
         frames = {n: self._frame(n) for n in self._robots}
         self._state_pub.publish(world_state_to_msg(run.state(Phase.SENSE, ph.sense, ph.sense)))
-        self._wait(f'episode {episode} step {k} frame 1',
-                   lambda n: self._frame(n) != frames[n], record)  # fmt: skip
+        self._wait('frame 1', lambda n: self._frame(n) != frames[n], record)
         # What plays now, taken before the window goes out: a fast robot's frame 2 may come
         # back before this thread runs again.
         frames = {n: self._frame(n) for n in self._robots}
         self._window(ph.sense, ph.identify_end)
-        self._wait(f'episode {episode} step {k} frame 2',
-                   lambda n: self._frame(n) != frames[n], record)  # fmt: skip
+        self._wait('frame 2', lambda n: self._frame(n) != frames[n], record)
         self._window(ph.identify_end, ph.exchange_end)
         record.tx = [self._payload_bits(n) for n in self._robots]
         return record
@@ -462,7 +456,6 @@ class WorldNode(Node):
 
     def _emit(self, record: StepRecord) -> None:
         self._stats['steps'] += 1
-        self._last = record
         if self._record is not None:
             self._record.write(record.to_json() + '\n')
             self._record.flush()

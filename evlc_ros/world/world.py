@@ -307,6 +307,8 @@ def _slot(receiver: int, sender: int, msg: L.SwingMessage) -> FloatArray:
     return frame[L.MESSAGES + k * L.MESSAGE_SIZE : L.MESSAGES + (k + 1) * L.MESSAGE_SIZE]
 
 
-def robot_numbers(n: int) -> list[int]:
-    """Robot numbers 1..n."""
-    return [robot_number(i) for i in range(n)]
+def sample_state(phase: Phase, t_ns: int, end_ns: int) -> WorldState:
+    """A state of the default run's first layout: what a sensor renders once at start-up."""
+    run = WorldRun(WorldConfig(episodes=1, steps=1))
+    run.reset(0)
+    return run.state(phase, t_ns, end_ns)
