@@ -248,7 +248,7 @@ def run_ours(case: Case, duration_s: float) -> dict[str, Any]:
     fx, fy, cx, cy = sim.intrinsics
     cfg = DecoderConfig(width=sim.width, height=sim.height, base_period_us=case.period_us,
                         intrinsics=Intrinsics(fx, fy, cx, cy))  # fmt: skip
-    ev3 = Evt3Decoder(sim.width, sim.height)
+    ev3 = Evt3Decoder(sim.width, sim.height, polarity=1)  # as the node: ON only
     dec = LinkDecoder(cfg)
     frames = []
     t0 = time.process_time()
@@ -285,7 +285,7 @@ def run_baseline(case: Case, duration_s: float) -> dict[str, Any]:
     scene, txs = case.build(duration_s)
     _drive(txs, case.period_us, scene.duration_us, baseline=True)
     packets, n_events, sim, _ = _simulate(scene)
-    ev3 = Evt3Decoder(sim.width, sim.height)
+    ev3 = Evt3Decoder(sim.width, sim.height, polarity=1)  # it reads ON only
     base = PulseIntervalBaseline(sim.width, sim.height, case.period_us)
     reports = []
     t0 = time.process_time()

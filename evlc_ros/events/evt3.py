@@ -64,7 +64,8 @@ _S_Y = 3  # -1 until the first ADDR_Y
 _S_BASE_X = 4  # -1 until the first VECT_BASE_X
 _S_POL = 5
 _S_LAST_T = 6
-_N_STATE = 7
+_S_FIRST_T = 7  # time of the first CD event of the current feed (any polarity), -1 before
+_N_STATE = 8
 
 # Counter slots.
 _C_WORDS = 0
@@ -77,6 +78,7 @@ _C_NO_Y = 6
 _C_NO_BASE_X = 7
 _C_ROLLOVERS = 8
 _C_TIME_BACKWARDS = 9
+_C_FILTERED = 10
 _C_CODE0 = 16  # _C_CODE0 + code: words of each reserved code
 _N_COUNTERS = 32
 
@@ -98,6 +100,19 @@ def _cttz_impl(typingctx: Any, x: Any) -> Any:
 _cttz: Any = _cttz_impl  # mypy cannot see through the intrinsic's call signature
 
 
+@intrinsic
+def _ctpop_impl(typingctx: Any, x: Any) -> Any:
+    """Population count (LLVM ``ctpop``): the number of set bits."""
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        return builder.ctpop(args[0])
+
+    return x(x), codegen
+
+
+_ctpop: Any = _ctpop_impl
+
+
 @njit(cache=True, nogil=True)
 def _decode_kernel(
     w: npt.NDArray[np.uint16],
@@ -110,8 +125,12 @@ def _decode_kernel(
     cnt: npt.NDArray[np.int64],
     width: int,
     height: int,
+    keep: int,
 ) -> tuple[int, int, int]:
     """Decode words ``w[i:]`` into ``ev[n_ev:]`` / ``tr[n_tr:]``; stop early when either is full.
+
+    ``keep``: the polarity of the events to emit (0 or 1), -1 for both; events of the other
+    polarity are only counted, and vectors of it cost a popcount instead of a write per event.
 
     Returns (next word index, events written, triggers written); the state is saved in ``st``.
     """
@@ -124,6 +143,8 @@ def _decode_kernel(
     base_x = st[_S_BASE_X]
     pol = st[_S_POL]
     last_t = st[_S_LAST_T]
+    first_t = st[_S_FIRST_T]
+    n_filt = 0
     n_before = 0
     n_unknown = 0
     n_others = 0
@@ -213,15 +234,21 @@ def _decode_kernel(
             word = np.int64(w[i])
             code = word >> 12
             if code == ADDR_X:
+                if first_t < 0:
+                    first_t = t
+                # Branch-free: ON and OFF words alternate at random in a dense stream.
                 x = word & 0x7FF
+                p = (word >> 11) & 1
                 e = ev[n_ev]
                 e.x = x
                 e.y = y
                 e.t = t
-                e.p = (word >> 11) & 1
-                ok = (x < width) & y_ok
-                n_ev += ok
-                n_oob += 1 - ok
+                e.p = p
+                wanted = (keep < 0) | (p == keep)
+                inside = (x < width) & y_ok
+                n_ev += inside & wanted
+                n_oob += (1 - inside) & wanted
+                n_filt += 1 - wanted
             elif code == ADDR_Y:
                 y = word & 0x7FF
                 y_ok = y < height
@@ -230,7 +257,11 @@ def _decode_kernel(
                 if base_x < 0:
                     n_no_base += 1
                 else:
-                    if y_ok and base_x + 12 <= width:
+                    if first_t < 0:
+                        first_t = t
+                    if keep >= 0 and pol != keep:
+                        n_filt += _ctpop(m)
+                    elif y_ok and base_x + 12 <= width:
                         while m:
                             e = ev[n_ev]
                             e.x = base_x + _cttz(m)
@@ -297,6 +328,8 @@ def _decode_kernel(
     cnt[_C_NO_BASE_X] += n_no_base
     cnt[_C_ROLLOVERS] += n_roll
     cnt[_C_TIME_BACKWARDS] += n_back
+    cnt[_C_FILTERED] += n_filt
+    st[_S_FIRST_T] = first_t
     st[_S_TIME_STATE] = tstate
     st[_S_HIGH] = high
     st[_S_LOW] = low
@@ -326,6 +359,8 @@ class DecodeStats:
         rollovers: TIME_HIGH rollovers (each adds 2^24 us).
         time_backwards: Time words that moved time back (sensor glitch; events keep the
             earlier time, as in ``event_camera_codecs``).
+        filtered: CD events decoded but not emitted, being of the polarity the decoder was
+            told to drop (counted before the sensor-bounds check).
         truncated_bytes: Trailing bytes of an incomplete word at :meth:`Evt3Decoder.finish`.
         unknown_by_code: Reserved code -> words seen.
     """
@@ -343,6 +378,7 @@ class DecodeStats:
     no_base_x: int = 0
     rollovers: int = 0
     time_backwards: int = 0
+    filtered: int = 0
     truncated_bytes: int = 0
     unknown_by_code: dict[int, int] = field(default_factory=dict)
 
@@ -378,6 +414,7 @@ class DecodeStats:
             'no_base_x': self.no_base_x,
             'rollovers': self.rollovers,
             'time_backwards': self.time_backwards,
+            'filtered': self.filtered,
             'truncated_bytes': self.truncated_bytes,
         }
 
@@ -422,14 +459,26 @@ class Evt3Decoder:
             ``None``: taken from the first packet fed, else no bound (2048).
         height: Sensor height in pixels, likewise.
         is_bigendian: Byte order of raw buffers fed (packets carry their own flag).
+        polarity: Emit only the events of this polarity (1: ON, 0: OFF); the others are
+            counted in ``stats.filtered``. ``None``: both. A consumer that needs one polarity
+            (the event-VLC decoder reads ON events only) saves the cost of the others here.
     """
 
     def __init__(
-        self, width: int | None = None, height: int | None = None, *, is_bigendian: bool = False
+        self,
+        width: int | None = None,
+        height: int | None = None,
+        *,
+        is_bigendian: bool = False,
+        polarity: int | None = None,
     ) -> None:
+        if polarity not in (None, 0, 1):
+            raise ValueError(f'polarity must be None, 0 or 1, not {polarity!r}')
         self.width = width
         self.height = height
         self.is_bigendian = is_bigendian
+        self.polarity = polarity
+        self._keep = -1 if polarity is None else int(polarity)
         self._state = np.zeros(_N_STATE, dtype=np.int64)
         self._counters = np.zeros(_N_COUNTERS, dtype=np.int64)
         self._pending = b''  # the first byte of a word split across feeds
@@ -445,6 +494,7 @@ class Evt3Decoder:
         self._state[:] = 0
         self._state[_S_Y] = -1
         self._state[_S_BASE_X] = -1
+        self._state[_S_FIRST_T] = -1
         self._counters[:] = 0
         self._pending = b''
         self._on = self._off = self._triggers = self._truncated = 0
@@ -458,6 +508,21 @@ class Evt3Decoder:
     def last_time(self) -> int:
         """The current stream time in microseconds (0 before the time is valid)."""
         return int(self._state[_S_HIGH] | self._state[_S_LOW]) if self.time_valid else 0
+
+    @property
+    def filtered(self) -> int:
+        """CD events dropped by the polarity filter so far (cheaper than :attr:`stats`)."""
+        return int(self._counters[_C_FILTERED])
+
+    @property
+    def first_time(self) -> int | None:
+        """Time of the first CD event (of either polarity) in the latest buffer fed, or None.
+
+        With a polarity filter the emitted events may start later; this is the buffer's own
+        start (an ``EventPacket``'s stamp is its first event's time).
+        """
+        t = int(self._state[_S_FIRST_T])
+        return None if t < 0 else t
 
     @property
     def stats(self) -> DecodeStats:
@@ -477,6 +542,7 @@ class Evt3Decoder:
             no_base_x=int(c[_C_NO_BASE_X]),
             rollovers=int(c[_C_ROLLOVERS]),
             time_backwards=int(c[_C_TIME_BACKWARDS]),
+            filtered=int(c[_C_FILTERED]),
             truncated_bytes=self._truncated,
             unknown_by_code={
                 code: int(c[_C_CODE0 + code]) for code in RESERVED_CODES if c[_C_CODE0 + code]
@@ -554,6 +620,7 @@ class Evt3Decoder:
         return self._decode_words(words)
 
     def _decode_words(self, words: npt.NDArray[np.uint16]) -> Decoded:
+        self._state[_S_FIRST_T] = -1
         n = words.shape[0]
         width = _MAX_COORD if self.width is None else self.width
         height = _MAX_COORD if self.height is None else self.height
@@ -562,7 +629,7 @@ class Evt3Decoder:
         ev = np.empty(n + 64, dtype=EVENT_DTYPE)
         tr = self._tr_scratch
         i, n_ev, n_tr = _decode_kernel(
-            words, 0, self._state, ev, 0, tr, 0, self._counters, width, height
+            words, 0, self._state, ev, 0, tr, 0, self._counters, width, height, self._keep
         )
         if i < n:
             return self._decode_rest(words, i, ev, n_ev, n_tr)
@@ -593,15 +660,20 @@ class Evt3Decoder:
                 ev = np.empty(max(1024, (n - i) * 4), dtype=EVENT_DTYPE)
                 n_ev = 0
             i, n_ev, n_tr = _decode_kernel(
-                words, i, self._state, ev, n_ev, tr, n_tr, self._counters, width, height
-            )
+                words, i, self._state, ev, n_ev, tr, n_tr, self._counters, width, height,
+                self._keep,
+            )  # fmt: skip
         events = _join(ev_chunks, ev[:n_ev], EVENT_DTYPE)
         triggers = _join(tr_chunks, tr[:n_tr], TRIGGER_DTYPE)
         self._count(events, triggers)
         return Decoded(events, triggers)
 
     def _count(self, events: EventArray, triggers: TriggerArray) -> None:
-        if events.size:
+        if events.size and self._keep >= 0:
+            on = events.size if self._keep else 0
+            self._on += on
+            self._off += events.size - on
+        elif events.size:
             on = int(np.count_nonzero(events['p']))
             self._on += on
             self._off += events.size - on

@@ -247,7 +247,7 @@ class LinkDecoder:
         s = self._state
         while True:
             used, n_out = kernel.run(
-                ev[start:], t_end, s.last_on, s.onset, s.prev_onset, s.onset_ok,
+                ev[start:], t_end, s.pixels,
                 s.bursts_i, s.bursts_f, s.ring, s.burst_cell, s.tracks_i, s.tracks_f,
                 s.track_bytes, s.track_cell, s.free, s.reach, self._params,
                 self._len_base, self._len_off, s.counters, s.pend_k, s.pend_t, s.pend_ptr,
@@ -287,13 +287,15 @@ class LinkDecoder:
         from evlc_ros.events.evt3 import Evt3Decoder
 
         if self._evt3 is None:
-            self._evt3 = Evt3Decoder(width=self.config.width, height=self.config.height)
+            # ON events only: the kernel reads no others (OFF edges are often lost anyway).
+            self._evt3 = Evt3Decoder(self.config.width, self.config.height, polarity=1)
         if hasattr(data, 'events') and hasattr(data, 'encoding'):
             decoded = self._evt3.feed_packet(data)
         else:
             decoded = self._evt3.feed(data)
-        return self.feed(decoded.events, t_end_us=self._evt3.last_time if decoded.events.size
-                         else None)  # fmt: skip
+        # The buffer's time has passed even where it held no ON event.
+        t_end = self._evt3.last_time if self._evt3.first_time is not None else None
+        return self.feed(decoded.events, t_end_us=t_end)
 
     def _check(self, n_out: int) -> list[DecodedFrame]:
         """Check the kernel's candidates and merge those that carry one frame."""

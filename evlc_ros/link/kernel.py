@@ -34,11 +34,16 @@ batches and gives the same candidates.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
+from llvmlite import ir  # type: ignore[import-untyped]
+from numba import njit, types
+from numba.core import cgutils as _cgutils
+from numba.extending import intrinsic
 
+cgutils: Any = _cgutils  # untyped: mypy would refuse its calls
 I64 = npt.NDArray[np.int64]
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
@@ -150,6 +155,39 @@ COUNTER_NAMES = (
 ) = range(10)
 N_PARAMS = 10
 NEVER = -(1 << 62)
+# Per-pixel state columns (KernelState.pixels).
+PX_LAST, PX_ONSET, PX_PREV, PX_OK, NPX = 0, 1, 2, 3, 4
+# How many events ahead the pixel state is prefetched. Background and flicker events hit
+# pixels last touched a second ago, so their state is in DRAM: waiting for each in turn cost
+# most of the kernel's time (measured: 1.4-1.6x faster on the bench streams with it).
+PREFETCH_AHEAD = 24
+
+
+@intrinsic
+def _prefetch_pixel_impl(typingctx: Any, ary: Any, y: Any, x: Any) -> Any:
+    """Prefetch ``ary[y, x, 0]`` for writing (LLVM ``prefetch``; a hint, it never faults)."""
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        aryty = sig.args[0]
+        a = context.make_array(aryty)(context, builder, args[0])
+        idx = [args[1], args[2], context.get_constant(types.intp, 0)]
+        ptr = cgutils.get_item_pointer2(
+            context, builder, a.data, cgutils.unpack_tuple(builder, a.shape),
+            cgutils.unpack_tuple(builder, a.strides), aryty.layout, idx,
+            wraparound=False, boundscheck=False,
+        )  # fmt: skip
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, 'llvm.prefetch.p0i8')
+        # write, high locality, data cache
+        builder.call(fn, [builder.bitcast(ptr, i8p), i32(1), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return types.void(ary, types.intp, types.intp), codegen
+
+
+_prefetch_pixel: Any = _prefetch_pixel_impl
 
 
 @dataclass
@@ -158,7 +196,10 @@ class KernelState:
 
     width: int
     height: int
-    last_on: I64 = field(init=False)  # per pixel: time of its last ON event
+    # Per pixel, side by side so that an event touches one cache line: the time of its last
+    # ON event, of its latest onset (first ON after a quiet gap), of the onset before that,
+    # and whether the latest onset was periodic (1) or not (0).
+    pixels: I64 = field(init=False)
     bursts_i: I64 = field(init=False)
     bursts_f: F64 = field(init=False)
     ring: I64 = field(init=False)  # head sequence, tail sequence
@@ -167,9 +208,6 @@ class KernelState:
     tracks_f: F64 = field(init=False)
     track_bytes: U8 = field(init=False)
     track_cell: I64 = field(init=False)
-    onset: I64 = field(init=False)  # per pixel: time of its latest onset (first ON after quiet)
-    prev_onset: I64 = field(init=False)  # per pixel: the onset before that
-    onset_ok: npt.NDArray[np.int8] = field(init=False)  # whether the latest onset was periodic
     free: I64 = field(init=False)  # free[0] = count, then a stack of free track slots
     pend_k: I64 = field(init=False)  # ring of (track, pending edge time), oldest first
     pend_t: I64 = field(init=False)
@@ -181,7 +219,8 @@ class KernelState:
     def __post_init__(self) -> None:
         gw, gh = self.width // BURST_CELL + 1, self.height // BURST_CELL + 1
         tw, th = self.width // TRACK_CELL + 1, self.height // TRACK_CELL + 1
-        self.last_on = np.full((self.height, self.width), NEVER, np.int64)
+        self.pixels = np.full((self.height, self.width, NPX), NEVER, np.int64)
+        self.pixels[:, :, PX_OK] = 0
         self.bursts_i = np.zeros((MAX_BURSTS, NB_I), np.int64)
         self.bursts_f = np.zeros((MAX_BURSTS, NB_F), np.float64)
         self.ring = np.zeros(2, np.int64)
@@ -190,9 +229,6 @@ class KernelState:
         self.tracks_f = np.zeros((MAX_TRACKS, NT_F), np.float64)
         self.track_bytes = np.zeros((MAX_TRACKS, MAX_FRAME_BYTES), np.uint8)
         self.track_cell = np.full((th, tw), -1, np.int64)
-        self.onset = np.full((self.height, self.width), NEVER, np.int64)
-        self.prev_onset = np.full((self.height, self.width), NEVER, np.int64)
-        self.onset_ok = np.zeros((self.height, self.width), np.int8)
         self.free = np.empty(MAX_TRACKS + 1, np.int64)
         self.free[0] = MAX_TRACKS
         self.free[1:] = np.arange(MAX_TRACKS - 1, -1, -1)
@@ -709,14 +745,22 @@ def _close_burst(
     return n_out
 
 
+@njit(cache=True, inline='always')
+def _deadline(bi: I64, ring: I64, pend_t: I64, pend_ptr: I64, window: int, due: float) -> float:
+    """Stream time at which the oldest open burst closes or the oldest pending edge is due."""
+    d = np.inf
+    if ring[0] < ring[1]:
+        d = bi[ring[0] % MAX_BURSTS, B_T0] + window + 1.0
+    if pend_ptr[0] < pend_ptr[1]:
+        d = min(d, pend_t[pend_ptr[0] % PEND_RING] + due)
+    return d
+
+
 @njit(cache=True)
 def run(
     ev: npt.NDArray[np.void],
     t_end: int,
-    last_on: I64,
-    onset: I64,
-    prev_onset: I64,
-    onset_ok: npt.NDArray[np.int8],
+    px: I64,
     bi: I64,
     bf: F64,
     ring: I64,
@@ -742,7 +786,9 @@ def run(
     """Process events from the start; stop early when the output is nearly full.
 
     ``ev`` is an array of EVENT_DTYPE, read in place (copying the fields out of the packed
-    records would cost more than decoding them).
+    records would cost more than decoding them). Only ON events are used, and only they move
+    the decoder's clock, so a stream gives the same frames with or without its OFF events
+    (the EVT3 path drops them while decoding, see ``Evt3Decoder(polarity=1)``).
 
     Bursts whose window has passed by ``t_end`` are closed at the end (``t_end`` is the
     stream time known to have passed, e.g. the last event's time).
@@ -755,65 +801,76 @@ def run(
     tol = params[P_TOL]
     onset_gap = params[P_ONSET_GAP]
     due = params[P_SETTLE] + params[P_WINDOW]
+    u_lo = 2.0 - tol
+    u_hi = 6.0 + tol
     merge_dt = window // 4
-    height, width = last_on.shape
+    height, width, _ = px.shape
     gh, gw = bcells.shape
     n_out = 0
     n = ev.shape[0]
     i = 0
     limit = out_i.shape[0] - 64
     t = t_end
+    now = clock[0]
+    n_on = 0
+    n_off = 0
+    n_back = 0
+    n_outside = 0
+    n_not_periodic = 0
+    # Closing bursts and committing edges is checked against one cached time, not per event.
+    deadline = _deadline(bi, ring, pend_t, pend_ptr, window, due)
     while i < n:
         if n_out >= limit:
             break
-        t = ev[i].t
-        if t < clock[0]:
-            counters[C_BACKWARDS] += 1
-            i += 1
+        if i + PREFETCH_AHEAD < n:
+            f = ev[i + PREFETCH_AHEAD]
+            _prefetch_pixel(px, int(f.y), int(f.x))
+        e = ev[i]
+        i += 1
+        if e.p == 0:
+            n_off += 1
             continue
-        clock[0] = t
-        # Close the bursts whose window has passed, oldest first.
-        while ring[0] < ring[1]:
-            b = ring[0] % MAX_BURSTS
-            if bi[b, B_T0] + window >= t:
-                break
-            n_out = _close_burst(
-                b, t, bi, bf, ti, tf, tb, tcells, free, reach, params,
-                len_base, len_off, counters, pend_k, pend_t, pend_ptr, out_i, out_f, out_b,
-                n_out,
-            )  # fmt: skip
-            ring[0] += 1
-        # Call out only when the oldest pending edge is due: calls with many array
-        # arguments cost far more than this test.
-        if pend_ptr[0] < pend_ptr[1] and pend_t[pend_ptr[0] % PEND_RING] + due <= t:
-            n_out = _settle(
-                t, ti, tf, tb, params, len_base, len_off, counters, pend_k, pend_t, pend_ptr,
-                out_i, out_f, out_b, n_out,
-            )  # fmt: skip
-        if ev[i].p == 0:
-            counters[C_OFF] += 1
-            i += 1
+        t = e.t
+        if t < now:
+            n_back += 1
             continue
-        x = int(ev[i].x)
-        y = int(ev[i].y)
+        now = t
+        if t >= deadline:
+            # Close the bursts whose window has passed, oldest first.
+            while ring[0] < ring[1]:
+                b = ring[0] % MAX_BURSTS
+                if bi[b, B_T0] + window >= t:
+                    break
+                n_out = _close_burst(
+                    b, t, bi, bf, ti, tf, tb, tcells, free, reach, params,
+                    len_base, len_off, counters, pend_k, pend_t, pend_ptr, out_i, out_f, out_b,
+                    n_out,
+                )  # fmt: skip
+                ring[0] += 1
+            if pend_ptr[0] < pend_ptr[1] and pend_t[pend_ptr[0] % PEND_RING] + due <= t:
+                n_out = _settle(
+                    t, ti, tf, tb, params, len_base, len_off, counters, pend_k, pend_t,
+                    pend_ptr, out_i, out_f, out_b, n_out,
+                )  # fmt: skip
+            deadline = _deadline(bi, ring, pend_t, pend_ptr, window, due)
+        x = int(e.x)
+        y = int(e.y)
         if x >= width or y >= height:
-            counters[C_OUTSIDE] += 1
-            i += 1
+            n_outside += 1
             continue
-        counters[C_ON] += 1
+        n_on += 1
         # Onset filter: a pixel's first ON event after a quiet gap is an onset; the pixel's
         # events count only while its latest onset came a valid line-code interval after
         # the one before. An LED pixel fires at every edge, so it passes; background
         # activity, flicker (10 ms apart) and moving texture (one passage) do not.
-        if t - last_on[y, x] > onset_gap:
-            u = (t - onset[y, x]) / period
-            onset_ok[y, x] = (2.0 - tol) <= u <= (6.0 + tol) and abs(u - np.rint(u)) <= tol
-            prev_onset[y, x] = onset[y, x]
-            onset[y, x] = t
-        last_on[y, x] = t
-        if not onset_ok[y, x]:
-            counters[C_NOT_PERIODIC] += 1
-            i += 1
+        if t - px[y, x, PX_LAST] > onset_gap:
+            u = (t - px[y, x, PX_ONSET]) / period
+            px[y, x, PX_OK] = u_lo <= u <= u_hi and abs(u - np.rint(u)) <= tol
+            px[y, x, PX_PREV] = px[y, x, PX_ONSET]
+            px[y, x, PX_ONSET] = t
+        px[y, x, PX_LAST] = t
+        if px[y, x, PX_OK] == 0:
+            n_not_periodic += 1
             continue
         cx = x // BURST_CELL
         cy = y // BURST_CELL
@@ -847,7 +904,7 @@ def run(
             joined = ring[1]
             b = joined % MAX_BURSTS
             bi[b, B_T0] = t
-            bi[b, B_PREV] = prev_onset[y, x]
+            bi[b, B_PREV] = px[y, x, PX_PREV]
             bi[b, B_N] = 0
             bi[b, B_SEQ] = joined
             bi[b, B_X0] = cx
@@ -857,6 +914,7 @@ def run(
             bf[b, B_SX] = 0.0
             bf[b, B_SY] = 0.0
             ring[1] += 1
+            deadline = _deadline(bi, ring, pend_t, pend_ptr, window, due)
         b = joined % MAX_BURSTS
         bi[b, B_N] += 1
         bf[b, B_SX] += x + 0.5
@@ -867,7 +925,12 @@ def run(
             bi[b, B_X1] = max(bi[b, B_X1], cx)
             bi[b, B_Y0] = min(bi[b, B_Y0], cy)
             bi[b, B_Y1] = max(bi[b, B_Y1], cy)
-        i += 1
+    clock[0] = now
+    counters[C_ON] += n_on
+    counters[C_OFF] += n_off
+    counters[C_BACKWARDS] += n_back
+    counters[C_OUTSIDE] += n_outside
+    counters[C_NOT_PERIODIC] += n_not_periodic
     if i == n:
         while ring[0] < ring[1]:
             b = ring[0] % MAX_BURSTS

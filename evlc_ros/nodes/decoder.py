@@ -9,7 +9,6 @@ the decoding is evlc_ros.events.evt3 and evlc_ros.link.decoder.
 
 from __future__ import annotations
 
-import time
 from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any
@@ -96,8 +95,9 @@ class DecoderNode(Node):
         self._last_error = ''
         self._frame_id = ''
         self._recent_events: deque[np.ndarray] = deque()
+        self._filtered = 0  # OFF events the EVT3 decoder dropped, so far
         self._recent_frames: deque[DecodedFrame] = deque(maxlen=64)
-        self._rate: deque[tuple[float, int]] = deque(maxlen=50)
+        self._rate: deque[tuple[int, int]] = deque(maxlen=50)  # (ROS time ns, events)
         self._pub = self.create_publisher(DecodedFrameArray, 'vlc/frames', 100)
         self._debug_pub = self.create_publisher(Image, 'vlc/debug_image', 2)
         qos = RELIABLE_EVENTS_QOS if self._params.config.events_reliable else EVENTS_QOS
@@ -178,7 +178,9 @@ class DecoderNode(Node):
             self._error(f'refused packet of encoding {msg.encoding!r}: only evt3 is decoded')
             return
         if self._evt3 is None or (self._evt3.width, self._evt3.height) != (msg.width, msg.height):
-            self._evt3 = Evt3Decoder(int(msg.width), int(msg.height))
+            # ON events only: the link decoder reads no others, so they are not even written.
+            self._evt3 = Evt3Decoder(int(msg.width), int(msg.height), polarity=1)
+            self._filtered = 0
             self._link = self._make_decoder(self._params.config, int(msg.width), int(msg.height))
         self._frame_id = msg.header.frame_id
         try:
@@ -187,17 +189,24 @@ class DecoderNode(Node):
             st['refused_packets'] += 1
             self._error(str(exc))
             return
-        st['events'] += int(events.size)
-        self._rate.append((time.monotonic(), int(events.size)))
-        frames = self._link.feed(events, t_end_us=self._evt3.last_time) if events.size else []
+        filtered = self._evt3.filtered
+        n_events = int(events.size) + filtered - self._filtered  # ON and OFF
+        self._filtered = filtered
+        st['events'] += n_events
+        # on the node's clock: under use_sim_time a replay at 4x (or stepped) shows the
+        # recorded event rate, not the rate at which it is played
+        self._rate.append((self.get_clock().now().nanoseconds, n_events))
+        first_t = self._evt3.first_time
+        t_end = self._evt3.last_time
+        frames = self._link.feed(events, t_end_us=t_end) if first_t is not None else []
         if self._debug_timer is not None and events.size:
             self._keep_for_debug(events)
         # How far the events go, in ROS time: the packet's stamp is its first event's time.
         stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-        if events.size:
-            stamp_ns += (int(events['t'][-1]) - int(events['t'][0])) * 1000
+        if first_t is not None:
+            stamp_ns += (t_end - first_t) * 1000
         period_ns = int(self._params.config.progress_period_ms * 1e6)
-        due = events.size == 0 or (period_ns > 0 and stamp_ns - self._progress_ns >= period_ns)
+        due = first_t is None or (period_ns > 0 and stamp_ns - self._progress_ns >= period_ns)
         if frames or due:
             st['frames'] += len(frames)
             out = DecodedFrameArray()
@@ -228,10 +237,8 @@ class DecoderNode(Node):
         c = self._link.config
         img = np.zeros((c.height, c.width, 3), np.uint8)
         if self._recent_events:
-            ev = np.concatenate(list(self._recent_events))
-            on = ev['p'] == 1
-            img[ev['y'][on], ev['x'][on]] = (255, 255, 255)
-            img[ev['y'][~on], ev['x'][~on]] = (90, 90, 90)
+            ev = np.concatenate(list(self._recent_events))  # ON events: all the decoder reads
+            img[ev['y'], ev['x']] = (255, 255, 255)
         for x, y, in_frame in self._link.active_tracks(5000 * c.base_period_us / 100):
             cv2.circle(img, (int(x), int(y)), 10, (0, 200, 255) if in_frame else (0, 90, 160), 1)
         now_us = self._evt3.last_time
@@ -252,7 +259,7 @@ class DecoderNode(Node):
         st = self._stats
         rate = 0.0
         if len(self._rate) >= 2:
-            span = self._rate[-1][0] - self._rate[0][0]
+            span = (self._rate[-1][0] - self._rate[0][0]) / 1e9
             rate = sum(n for _, n in list(self._rate)[1:]) / span if span > 0 else 0.0
         values: dict[str, object] = dict(st)
         values['event_rate_mev_s'] = round(rate / 1e6, 3)

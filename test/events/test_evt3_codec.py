@@ -407,3 +407,30 @@ def test_streaming_equals_whole_on_dense_stream():
     cuts = sorted(rng.integers(0, len(data), 200).tolist())
     dev, _ = decode_split(data, cuts)
     assert np.array_equal(dev, ev)  # dense_stream is already in canonical order
+
+
+@pytest.mark.parametrize('polarity', [0, 1])
+def test_polarity_filter_emits_one_polarity_and_counts_the_other(polarity: int) -> None:
+    ev = dense_stream(100_000, seed=3)  # vectors and single events of both polarities
+    data = encode_evt3(ev)
+    dec = Evt3Decoder(polarity=polarity)
+    rng = np.random.default_rng(1)
+    cuts = sorted(rng.integers(0, len(data), 50).tolist())
+    parts = zip([0, *cuts], [*cuts, None], strict=True)
+    got = np.concatenate([dec.feed(data[a:b]).events for a, b in parts])
+    assert np.array_equal(got, ev[ev['p'] == polarity])
+    st = dec.finish()
+    assert st.filtered == np.count_nonzero(ev['p'] != polarity)
+    assert (st.events_on, st.events_off)[1 - polarity] == got.size
+    assert (st.events_on, st.events_off)[polarity] == 0
+
+
+def test_first_time_is_the_buffers_first_event_of_either_polarity() -> None:
+    ev = make_events(x=[1, 2, 3], y=[0, 0, 0], t=[100, 150, 170], p=[0, 1, 1])
+    dec = Evt3Decoder(polarity=1)
+    assert dec.first_time is None
+    out = dec.feed(encode_evt3(ev)).events
+    assert out['t'].tolist() == [150, 170]
+    assert dec.first_time == 100  # the OFF event's, though it was not emitted
+    with pytest.raises(ValueError, match='polarity'):
+        Evt3Decoder(polarity=2)

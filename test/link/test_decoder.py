@@ -179,7 +179,8 @@ def test_time_going_backwards_is_counted_and_skipped() -> None:
     out += dec.feed(stale)
     out += dec.feed(ev[half:])
     out += dec.flush()
-    assert dec.counters['events_backwards'] >= 900
+    # Only ON events are read (and move the decoder's clock): those of the stale packet.
+    assert dec.counters['events_backwards'] >= 0.9 * np.count_nonzero(stale['p'])
     assert len(out) == len(ends[8])
 
 
@@ -245,3 +246,26 @@ def test_a_large_blob_does_not_swallow_a_neighbour() -> None:
     assert len(out) == len(a.frame_ends_us) + len(b.frame_ends_us)
     assert all(f.leds == 1 for f in out)
     assert dec.counters['edge_tails'] > 0
+
+
+def test_off_events_change_nothing_and_the_evt3_path_agrees() -> None:
+    # The kernel reads ON events only and only they move its clock, so the EVT3 path may drop
+    # OFF events while decoding (Evt3Decoder(polarity=1)) and still give the same frames.
+    from evlc_ros.events.evt3 import Evt3Encoder
+
+    rng = np.random.default_rng(21)
+    ev, ends = _scene(rng, [3, 9])
+    ev = merge(ev, noise_events(0, int(ev['t'][-1]), 2.0, 1280, 720, rng))
+    with_off, _ = _decode(ev, chunks=7)
+    on_only, _ = _decode(ev[ev['p'] == 1], chunks=3)
+    enc = Evt3Encoder(1280, 720)
+    dec = LinkDecoder(DecoderConfig(base_period_us=100))
+    via_evt3: list[DecodedFrame] = []
+    for part in np.array_split(ev, 11):
+        via_evt3 += dec.feed_evt3(enc.encode(part))
+    via_evt3 += dec.flush()
+    assert sum(len(v) for v in ends.values()) == len(with_off) > 0
+    key = [(f.sender, f.seq, f.t_us, round(f.x, 6)) for f in with_off]
+    assert key == [(f.sender, f.seq, f.t_us, round(f.x, 6)) for f in on_only]
+    assert key == [(f.sender, f.seq, f.t_us, round(f.x, 6)) for f in via_evt3]
+    assert dec.counters['off_events'] == 0  # the EVT3 decoder dropped them

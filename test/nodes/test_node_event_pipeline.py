@@ -66,7 +66,9 @@ def test_real_bags_reach_the_decoder_whole(
             assert diag.num('decoder', 'packets') == total_packets, got
             assert diag.num('decoder', 'lost_packets') == lost, got
             assert diag.num('decoder', 'evt3_events_on') == on, got
-            assert diag.num('decoder', 'evt3_events_off') == off, got
+            # it reads ON events only: its EVT3 decoder counts the OFF ones and drops them
+            assert diag.num('decoder', 'evt3_filtered') == off, got
+            assert diag.num('decoder', 'evt3_events_off') == 0, got
             played = 'packets' if source == 'event_publisher' else 'played'
             assert diag.num(source, played) == n_packets
             assert src.stop() in (0, -15)
