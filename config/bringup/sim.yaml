@@ -23,14 +23,18 @@ event_publisher:
   ros__parameters:
     backend: sim
     sim_robot: '{robot}'
-    # Packets of 10 ms: three per window instead of fifteen (each costs ~1 ms at both ends)
-    event_message_time_threshold: 0.01
+    # Packets of 20 ms: three per window instead of fifteen (each costs ~1 ms at both ends);
+    # a lockstep run's records are the same as with 10 ms
+    event_message_time_threshold: 0.02
     frame_id: 'robot{robot}/event_camera'
 decoder:
   ros__parameters:
     events_reliable: true
     base_period_us: '{base_period_us}'
     debug_image_rate_hz: 0.0
+    # Progress only at the window ends (the event_publisher's time marks) and with frames: the
+    # consumers wait for nothing else, and each vlc/frames message wakes two nodes.
+    progress_period_ms: 0.0
 led_communication_node:
   ros__parameters:
     robot_id: '{robot}'
@@ -41,6 +45,9 @@ led_communication_node:
 turntable:
   ros__parameters:
     backend: serial
+    # Periodic joint states only for a watcher: the step's own state is published on settling,
+    # and each periodic one costs a servo query and three wake-ups (real time; lockstep has none).
+    rate_hz: 2.0
     port: '{device_dir}/robot{robot}/servo'
 integration_msg_node:
   ros__parameters:

@@ -77,9 +77,17 @@ class Summary:
     links_phantom: int
     obs_equal: float
     obs_missing: int
+    wall_ms_median: float
     wall_ms_mean: float
     wall_ms_p95: float
     stalls: int
+    late_builds: int = 0
+
+    @property
+    def obs_in_time(self) -> float:
+        """Observations the world had before scoring the step, of those due."""
+        due = self.steps * N_ROBOTS
+        return (due - self.obs_missing) / due if due else math.nan
 
     @property
     def comm_success(self) -> float:
@@ -139,6 +147,7 @@ def summarise(records: Sequence[dict[str, Any]]) -> Summary:
         links_phantom=sum(r['links_phantom'] for r in records),
         obs_equal=sum(1 for m in obs if m) / len(obs) if obs else math.nan,
         obs_missing=sum(1 for m in obs if m is None),
+        wall_ms_median=float(np.median(wall)) if wall else math.nan,
         wall_ms_mean=float(np.mean(wall)) if wall else math.nan,
         wall_ms_p95=float(np.percentile(wall, 95)) if wall else math.nan,
         stalls=sum(len(r['stalls']) for r in records),
@@ -167,7 +176,10 @@ def table(s: Summary, mode: str, cpu: dict[str, float], wall_s: float) -> str:
     lines += [
         f"| observations equal to the env's | {100 * s.obs_equal:.2f} % "
         f'({s.obs_missing} missing) | - |',
-        f'| wall time per step | {s.wall_ms_mean:.1f} ms mean, {s.wall_ms_p95:.1f} ms p95 | - |',
+        f'| observations in time | {100 * s.obs_in_time:.2f} % ({s.late_builds} built late, '
+        'without all their inputs) | - |',
+        f'| wall time per step (turn to the last command) | {s.wall_ms_median:.1f} ms median, '
+        f'{s.wall_ms_mean:.1f} ms mean, {s.wall_ms_p95:.1f} ms p95 | - |',
         f'| stalled phases | {s.stalls} | - |',
         f'| wall time of the run | {wall_s:.1f} s | - |',
         '',
@@ -177,6 +189,12 @@ def table(s: Summary, mode: str, cpu: dict[str, float], wall_s: float) -> str:
     for name, sec in sorted(cpu.items(), key=lambda kv: -kv[1]):
         lines.append(f'| {name} | {sec:.1f} | {100 * sec / wall_s:.1f} |')
     return '\n'.join(lines)
+
+
+def late_builds(log_dir: Path) -> int:
+    """Observations the robots built without all their inputs (their logs say so)."""
+    return sum(p.read_text(errors='replace').count(' built late, missing ')
+               for p in log_dir.glob('robot*.log'))  # fmt: skip
 
 
 def cpu_seconds(pid: int) -> float:
@@ -305,11 +323,13 @@ def main(argv: list[str] | None = None) -> int:
         print('evlc-demo: no step completed', file=sys.stderr)
         return code or 1
     s = summarise(records)
+    s.late_builds = late_builds(Path(opts.log_dir))
     text = table(s, opts.mode, cpu, wall_s)
     print('\n' + text, flush=True)
     (out / 'summary.md').write_text(text + '\n')
     (out / 'summary.json').write_text(json.dumps(
-        {**s.__dict__, 'comm_success': s.comm_success, 'cpu_s': cpu, 'wall_s': wall_s,
+        {**s.__dict__, 'comm_success': s.comm_success, 'obs_in_time': s.obs_in_time,
+         'cpu_s': cpu, 'wall_s': wall_s,
          'mode': opts.mode, 'seed': opts.seed, 'base_period_us': opts.base_period_us,
          'realtime': bool(opts.realtime)}, indent=2))  # fmt: skip
     try:

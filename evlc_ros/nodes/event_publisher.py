@@ -10,7 +10,8 @@ Python module is installed), ``raw`` (an EVT 3.0 ``.raw`` file, cut by the
 (robot ``sim_robot``'s event camera in the simulated world: on every WINDOW request of
 ``world_topic`` it simulates that interval with evlc_ros.world.eventcam, cuts the events into
 packets of ``event_message_time_threshold`` stamped with their first event's world time, and
-ends the window with an empty packet stamped at its end, the time mark the decoder passes on;
+ends the window with an empty packet stamped at its end, the time mark the decoder passes on
+(a real-time slice inside a window of a ``/step`` seen goes without);
 the events are then published reliable, which best-effort subscribers take as best effort,
 so that a lockstep run loses nothing; docs/world.md). ``seq``
 counts the packets this node sent. A worker thread streams; the executor serves parameters and
@@ -29,6 +30,7 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from event_camera_msgs.msg import EventPacket
+from evlc_msgs.msg import Step
 from evlc_msgs.msg import WorldState as WorldStateMsg
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -46,7 +48,7 @@ from evlc_ros.hw.event_source import (
     RawFileSource,
     SourceError,
 )
-from evlc_ros.ros.convert import world_state_from_msg
+from evlc_ros.ros.convert import time_to_ns, world_state_from_msg
 from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
@@ -295,10 +297,19 @@ class EventPublisherNode(Node):
         if self._calibration is None:
             self._calibration = self._sim.calibration()
         self.create_subscription(WorldStateMsg, cfg.world_topic, self._on_world, 200)
+        # The windows of the latest steps: (sense, identify_end, exchange_end), ROS ns.
+        self._windows: deque[tuple[int, int, int]] = deque(maxlen=4)
+        self.create_subscription(Step, '/step', self._on_step, 10)
         self._state = 'streaming'
         self._publish_info()
 
+    def _on_step(self, msg: Step) -> None:
+        self._windows.append((time_to_ns(msg.sense), time_to_ns(msg.identify_end),
+                              time_to_ns(msg.exchange_end)))  # fmt: skip
+
     def _on_world(self, msg: WorldStateMsg) -> None:
+        from evlc_ros.world.state import time_mark_due
+
         if msg.phase != WorldStateMsg.WINDOW:
             return
         state = world_state_from_msg(msg)
@@ -317,7 +328,8 @@ class EventPublisherNode(Node):
             cuts = np.flatnonzero(np.diff(slots)) + 1
             for part in np.split(events, cuts):
                 self._publish_packet(self._sim_encoder.encode(part), int(part['t'][0]) * 1000)
-        self._publish_packet(b'', state.end_ns)  # the time mark: events up to here are out
+        if time_mark_due(state.end_ns, self._windows):
+            self._publish_packet(b'', state.end_ns)  # the time mark: events up to here are out
 
     def _publish_packet(self, payload: bytes, stamp_ns: int) -> None:
         msg = EventPacket()

@@ -25,8 +25,6 @@ from evlc_ros.ros.params import ParamBinding, param
 from evlc_ros.swing.layout import LAYOUT_VERSION, N_ROBOTS, Mode
 
 MODES = [m.value for m in Mode]
-# How often the real-time fallback looks at the clock (ROS time: sim time under use_sim_time).
-POLL_PERIOD_S = 0.005
 
 
 @dataclass(frozen=True)
@@ -69,7 +67,10 @@ class IntegrationNode(Node):
         self.create_subscription(DecodedFrameArray, 'vlc/frames', self._on_frames, 100)
         if Mode(cfg.mode) in (Mode.RADIO, Mode.RADIO_ID):
             self.create_subscription(TxFrame, '/radio', self._on_radio, 100)
-        self.create_timer(POLL_PERIOD_S, self._poll)
+        # The real-time fallback wakes once per deadline of the step (ROS time: sim time under
+        # use_sim_time), not on a poll: a 200 Hz poll spun the executor over every node of the
+        # process, 40 % of an idle robot process's CPU.
+        self._deadline_timer = self.create_timer(1.0, self._on_deadline, autostart=False)
         self._diag = Diagnostics(self, self._report)
 
     @staticmethod
@@ -101,6 +102,7 @@ class IntegrationNode(Node):
                 )
             self._mode_mismatch = str(msg.mode)
         self._emit(self._asm.on_step(StepInfo(int(msg.episode), int(msg.step), phases)))
+        self._arm()
 
     def _on_joint(self, msg: Any) -> None:
         if not len(msg.position):
@@ -124,9 +126,25 @@ class IntegrationNode(Node):
         stamp = time_to_ns(msg.header.stamp)
         self._emit(self._asm.on_radio(stamp, int(msg.sender), swing_from_msg(msg.payload)))
 
-    def _poll(self) -> None:
+    def _on_deadline(self) -> None:
+        self._deadline_timer.cancel()
         if self._asm.waiting:
             self._emit(self._asm.poll(self.get_clock().now().nanoseconds))
+        self._arm()
+
+    def _arm(self) -> None:
+        """Wake at the current step's next deadline, if its observation is still to build."""
+        cur = self._asm.current
+        if cur is None or not self._asm.waiting:
+            self._deadline_timer.cancel()
+            return
+        now = self.get_clock().now().nanoseconds
+        end = cur.phases.exchange_end
+        # Past exchange_end the radio modes stop waiting for radio frames; past the grace,
+        # every mode builds with what it has.
+        later = [t + 1 for t in (end, end + self._asm.grace_ns) if t + 1 > now]
+        self._deadline_timer.timer_period_ns = (min(later) - now) if later else 1_000_000
+        self._deadline_timer.reset()
 
     # -- output -----------------------------------------------------------------------------
     def _emit(self, built: list[Built]) -> None:

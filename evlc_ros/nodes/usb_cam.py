@@ -5,7 +5,8 @@ files and remappings carry over. Backends (evlc_ros.hw.camera, parameter ``backe
 ``v4l2`` (``video_device`` through OpenCV), ``file`` (a video file or image folder,
 ``file_path``), ``bag`` (a ``sensor_msgs/Image`` topic of a rosbag2) and ``sim`` (robot
 ``sim_robot``'s view of the simulated world, rendered by evlc_ros.world.rgbcam on every
-SENSE request of ``world_topic`` and stamped with its time; docs/world.md). Frames are published
+SENSE request of ``world_topic`` and stamped with its time; in real time a request ahead of
+the clock is published at its time; docs/world.md). Frames are published
 at ``framerate`` in the pixel format's encoding, resized to ``image_width`` x
 ``image_height``, with the calibration of ``camera_info_url`` (ROS camera_calibration YAML;
 uncalibrated when empty) on ``camera_info`` stamped like the image. Both topics are
@@ -90,6 +91,8 @@ class UsbCamNode(Node):
         self._info_pub = self.create_publisher(CameraInfo, 'camera_info', 10)
         self._was_connected = False
         self._sim: Any = None
+        self._held: tuple[Image, CameraInfo] | None = None  # a frame rendered ahead of its time
+        self._held_timer: Any = None
         if cfg.backend == 'sim':
             from evlc_ros.world.rgbcam import SimRgbCamera
 
@@ -183,8 +186,32 @@ class UsbCamNode(Node):
         out = numpy_to_image(image, 'rgb8')
         out.header.stamp = msg.header.stamp
         out.header.frame_id = self._params.config.frame_id
-        self._pub.publish(out)
-        self._info_pub.publish(self._info(msg.header.stamp, image.shape[1], image.shape[0]))
+        info = self._info(msg.header.stamp, image.shape[1], image.shape[0])
+        held = self._held
+        if held is not None and held[0].header.stamp == out.header.stamp:
+            self._held = None  # the world corrected its request: this frame replaces it
+        self._release_held()
+        clock = self.get_clock()
+        delay_ns = state.t_ns - clock.now().nanoseconds
+        if delay_ns > 0 and not clock.ros_time_is_active:
+            # Real time: the world asked ahead; the frame of sense is out at sense, as from a
+            # camera without readout latency (docs/world.md). Sim time never waits here.
+            self._held = (out, info)
+            self._held_timer = self.create_timer(delay_ns / 1e9, self._release_held)
+            return
+        self._publish_frame(out, info)
+
+    def _release_held(self) -> None:
+        if self._held_timer is not None:
+            self.destroy_timer(self._held_timer)
+            self._held_timer = None
+        if self._held is not None:
+            held, self._held = self._held, None
+            self._publish_frame(*held)
+
+    def _publish_frame(self, image: Image, info: CameraInfo) -> None:
+        self._pub.publish(image)
+        self._info_pub.publish(info)
         self._frames += 1
 
     def _info(self, stamp: Any, width: int, height: int) -> CameraInfo:

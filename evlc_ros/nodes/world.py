@@ -10,7 +10,7 @@ event camera (event_publisher ``sim``) render their view, and in lockstep mode `
 
 Lockstep (``lockstep: true``): every phase waits for every robot (docs/loop.md), so a run is
 the same for a seed whatever the load. Real time: the phases follow the wall clock and the
-windows are simulated in slices of ``slice_ms`` as they pass.
+windows are simulated in slices (``slice_ms``, ``slice_tail_ms``) as they pass.
 
 It also scores the run: it subscribes every robot's ``observation`` and compares it with the
 shadow env's, counts the event-VLC links decoded, prints a progress line per step and writes
@@ -46,7 +46,7 @@ from evlc_ros.ros.diagnostics import OK, WARN, Diagnostics
 from evlc_ros.ros.params import ParamBinding, param
 from evlc_ros.swing.harness import EVAL_SEED
 from evlc_ros.swing.layout import LAYOUT_VERSION, Mode, SwingMessage
-from evlc_ros.world.state import LedPlay, Phase
+from evlc_ros.world.state import LedPlay, Phase, WorldState
 from evlc_ros.world.world import (
     StepRecord,
     WorldConfig,
@@ -91,8 +91,18 @@ class WorldNodeConfig:
                        max_value=100, read_only=True)  # fmt: skip
     decide_s: float = param(0.025, 'real time: decide allowance after the windows, s',
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
-    slice_ms: float = param(5.0, 'real time: windows are simulated in slices this long, ms',
-                            min_value=0.1, max_value=10_000.0, read_only=True)  # fmt: skip
+    slice_ms: float = param(50.0, 'real time: windows are simulated in slices at most this '
+                            'long, ms', min_value=0.1, max_value=10_000.0,
+                            read_only=True)  # fmt: skip
+    slice_tail_ms: float = param(
+        5.0, "real time: a window's last slice, ms; those before it double up to slice_ms (0: "
+        'all slice_ms)', min_value=0.0, max_value=10_000.0, read_only=True,
+    )  # fmt: skip
+    sense_lead_ms: float = param(
+        50.0, 'real time: ask for the RGB frame of sense this long before it (the camera renders '
+        'ahead and delivers at sense; 0: at sense)', min_value=0.0, max_value=10_000.0,
+        read_only=True,
+    )  # fmt: skip
     barrier_timeout_s: float = param(30.0, 'lockstep: a phase waits this long for a robot',
                                      min_value=0.1, max_value=3600.0, read_only=True)  # fmt: skip
     device_dir: str = param('/tmp/evlc_world', 'where the pty links of the devices go',
@@ -125,7 +135,7 @@ class WorldNodeConfig:
         return WorldConfig(
             n_robots=self.n_robots, mode=Mode(self.mode), seed=self.seed,
             episodes=self.episodes, steps=self.steps, lockstep=self.lockstep, timing=timing,
-            pulse_us=self.pulse_us, slice_ms=self.slice_ms,
+            pulse_us=self.pulse_us, slice_ms=self.slice_ms, slice_tail_ms=self.slice_tail_ms,
             barrier_timeout_s=self.barrier_timeout_s,
         )  # fmt: skip
 
@@ -149,15 +159,21 @@ class WorldNode(Node):
         self._robots = list(range(1, cfg.n_robots + 1))
         self._lock = threading.Condition()
         self._sim_ns = self._cfg.start_ns
+        self._clock_ns = -1  # the last /clock published
         self._stop = threading.Event()
         self.done = threading.Event()
         self.failed = ''
         self._commands: dict[int, tuple[int, float]] = dict.fromkeys(self._robots, (0, 0.0))
         self._obs: dict[int, Any] = {}
-        self._stats = {'steps': 0, 'episodes': 0, 'stalls': 0}
+        # Real time: wall-clock arrival (ns) of each robot's observation and commands.
+        self._obs_t: dict[int, int] = {}
+        self._cmd_t: dict[int, list[int]] = {n: [] for n in self._robots}
+        self._stats = {'steps': 0, 'episodes': 0, 'stalls': 0, 'late_steps': 0,
+                       'sense_ahead': 0, 'sense_at_sense': 0,
+                       'sense_mispredicted': 0}  # fmt: skip
         self._since: dict[int, tuple[bytes, int]] = {}  # robot -> (frame, start) on its LEDs
         self._step_pub = self.create_publisher(Step, '/step', RELIABLE)
-        # Deep: real time sends a window in slices of 5 ms; none may be dropped unread.
+        # Deep: real time sends a window in slices; none may be dropped unread.
         deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                           reliability=ReliabilityPolicy.RELIABLE)  # fmt: skip
         self._state_pub = self.create_publisher(WorldStateMsg, '/world/state', deep)
@@ -196,6 +212,7 @@ class WorldNode(Node):
             with self._lock:
                 count, _ = self._commands[n]
                 self._commands[n] = (count + 1, float(msg.data))
+                self._cmd_t[n] = [*self._cmd_t[n][-7:], time.time_ns()]
                 self._lock.notify_all()
 
         return on
@@ -204,6 +221,7 @@ class WorldNode(Node):
         def on(msg: Observation) -> None:
             with self._lock:
                 self._obs[n] = msg
+                self._obs_t[n] = time.time_ns()
                 self._lock.notify_all()
 
         return on
@@ -222,13 +240,20 @@ class WorldNode(Node):
         """Lockstep: advance sim time (and /clock); real time: sleep until then."""
         if self._cfg.lockstep:
             self._sim_ns = max(self._sim_ns, t_ns)
-            self._clock_pub.publish(Clock(clock=ns_to_time(self._sim_ns)))
+            self._publish_clock()
         else:
             delay = (t_ns - time.time_ns()) / 1e9
             if delay > 0:
                 self._stop.wait(delay)
         for servo in self.servos.values():
             servo.poll()
+
+    def _publish_clock(self) -> None:
+        # Only when it moved: every /clock wakes every node of every robot (a step starts at
+        # the last one's exchange_end, so its start would be a repeat).
+        if self._sim_ns != self._clock_ns:
+            self._clock_ns = self._sim_ns
+            self._clock_pub.publish(Clock(clock=ns_to_time(self._sim_ns)))
 
     # -- barriers ---------------------------------------------------------------------------
     def _wait(self, phase: str, ready: Callable[[int], bool], record: StepRecord) -> None:
@@ -262,7 +287,8 @@ class WorldNode(Node):
         cfg = self._params.config
         deadline = time.monotonic() + cfg.wait_for_robots_s
         n = len(self._robots)
-        want_subs = [('/step', 3 * n + cfg.wait_extra_step_subscribers), ('/world/state', 2 * n)]
+        # /step: led_communication_node, integration_msg_node, turntable, event_publisher.
+        want_subs = [('/step', 4 * n + cfg.wait_extra_step_subscribers), ('/world/state', 2 * n)]
         for r in self._robots:
             ns = namespace(r)
             want_subs += [(f'{ns}/event_camera/events', 1), (f'{ns}/image_raw', 1),
@@ -322,7 +348,8 @@ class WorldNode(Node):
         run.reset(episode)
         for n, servo in self.servos.items():
             servo.set_angle(run.angles[n - 1])
-        t = self._now_ns()
+        # Real time: step 0 senses at once, so it starts a lead later for its frame's render.
+        t = self._now_ns() + (0 if self._cfg.lockstep else self._sense_lead_ns)
         for k in range(self._cfg.steps + 1):
             if self._stop.is_set():
                 return
@@ -330,6 +357,7 @@ class WorldNode(Node):
             with self._lock:
                 commands = {n: c for n, (c, _) in self._commands.items()}
                 self._obs = {}
+                self._obs_t = {}
             phases = timing.first_phases(t) if k == 0 else timing.phases(t)
             record = self._step(episode, k, phases)
             if not self._cfg.lockstep:
@@ -343,10 +371,39 @@ class WorldNode(Node):
             self._wait('command', lambda n, c=commands: self._commands[n][0] > c[n], record)
             self._score(record)
             record.wall_ms = (time.monotonic() - wall0) * 1e3
+            if not self._cfg.lockstep:
+                self._decided(record, phases)
             self._emit(record)
             t = phases.exchange_end if self._cfg.lockstep else phases.start + timing.period_ns
             if not self._cfg.lockstep and k == 0:
                 t = phases.exchange_end + round(timing.decide_s * 1e9)
+
+    @property
+    def _sense_lead_ns(self) -> int:
+        return round(self._params.config.sense_lead_ms * 1e6)
+
+    def _decided(self, record: StepRecord, ph: Phases) -> None:
+        """Real time: the step's wall time is its start to the last robot's command.
+
+        ``phase_ms`` gets when (ms after the start, wall clock) the last observation and the
+        last command of the step came; a robot without both before the next step is a stall,
+        and the step's wall time is then the time the world waited (a lower bound).
+        """
+        with self._lock:
+            obs_t = {n: t for n, t in self._obs_t.items() if self._obs_step(n) == record.step}
+            cmd_t = {n: next((t for t in self._cmd_t[n] if t >= obs_t[n]), None) for n in obs_t}
+        decided = {n: t for n, t in cmd_t.items() if t is not None}
+        if obs_t:
+            record.phase_ms['observation'] = round((max(obs_t.values()) - ph.start) / 1e6, 2)
+        late = [n for n in self._robots if n not in decided]
+        if late:
+            self._stats['late_steps'] += 1
+            record.stalls.append(f'episode {record.episode} step {record.step}: robots {late} '
+                                 'did not decide before the next step')  # fmt: skip
+            record.wall_ms = (time.time_ns() - ph.start) / 1e6
+            return
+        record.phase_ms['command'] = round((max(decided.values()) - ph.start) / 1e6, 2)
+        record.wall_ms = (max(decided.values()) - ph.start) / 1e6
 
     def _obs_step(self, n: int) -> int:
         msg = self._obs.get(n)
@@ -357,19 +414,29 @@ class WorldNode(Node):
         moves = {n: s.moves for n, s in self.servos.items()}
         if self._cfg.lockstep:
             self._sim_ns = max(self._sim_ns, ph.start)
-            self._clock_pub.publish(Clock(clock=ns_to_time(self._sim_ns)))
+            self._publish_clock()
         self._step_pub.publish(step_to_msg(episode, k, ph, cfg.base_period_us, str(cfg.mode)))
         stub = StepRecord(episode, k, run.angles, [], 0)
         if k > 0:
             self._wait('MOVE', lambda n: self.servos[n].moves > moves[n], stub)
+        ahead = None if cfg.lockstep else self._sense_ahead(ph, k, moves)
         self._set_time(ph.sense)
         if k > 0:
-            run.turn([self.servos[n].angle for n in self._robots])
+            # The angles at sense (in real time not when this thread woke up after it).
+            run.turn([self.servos[n].angle_at(ph.sense / 1e9) for n in self._robots])
         record = run.record()
         record.stalls, record.phase_ms = stub.stalls, stub.phase_ms
         # Sense, then the two windows, each waiting for every robot's new frame.
         frames = {n: self._frame(n) for n in self._robots}
-        self._state_pub.publish(world_state_to_msg(run.state(Phase.SENSE, ph.sense, ph.sense)))
+        sense = run.state(Phase.SENSE, ph.sense, ph.sense)
+        if ahead is None or ahead.robots != sense.robots:
+            if ahead is not None:
+                self._stats['sense_mispredicted'] += 1
+                self.get_logger().warning(
+                    f'episode {episode} step {k}: a turntable is not where it was predicted at '
+                    'sense; its frame again'
+                )
+            self._state_pub.publish(world_state_to_msg(sense))
         self._wait('frame 1', lambda n: self._frame(n) != frames[n], record)
         # What plays now, taken before the window goes out: a fast robot's frame 2 may come
         # back before this thread runs again.
@@ -379,6 +446,31 @@ class WorldNode(Node):
         self._window(ph.identify_end, ph.exchange_end)
         record.tx = [self._payload_bits(n) for n in self._robots]
         return record
+
+    def _sense_ahead(self, ph: Phases, k: int, moves: dict[int, int]) -> WorldState | None:
+        """Real time: the SENSE request ``sense_lead_ms`` before sense, or None (then at sense).
+
+        The simulated camera renders it at once and delivers the frame at sense, so the
+        render's cost (a simulation artefact) is not the robot's latency. Possible once every
+        servo has its MOVE: then the angles at sense are the servo model's (speed-limited, no
+        further command in the step).
+        """
+        lead = self._sense_lead_ns
+        if lead <= 0:
+            return None
+        self._set_time(ph.sense - lead)
+        run = self._run
+        if k == 0:
+            state = run.state(Phase.SENSE, ph.sense, ph.sense)
+        elif all(self.servos[n].moves > moves[n] for n in self._robots):
+            angles = [self.servos[n].angle_at(ph.sense / 1e9) for n in self._robots]
+            state = run.next_sense_state(ph.sense, angles)
+        else:
+            self._stats['sense_at_sense'] += 1
+            return None
+        self._stats['sense_ahead'] += 1
+        self._state_pub.publish(world_state_to_msg(state))
+        return state
 
     def _frame(self, n: int) -> bytes:
         playing = self.sticks[n].playing
@@ -413,14 +505,12 @@ class WorldNode(Node):
                                                                  self._plays(t0))))  # fmt: skip
             self._set_time(t1)
             return
-        step_ns = max(1, round(self._cfg.slice_ms * 1e6))
-        a = t0
-        while a < t1 and not self._stop.is_set():
-            b = min(a + step_ns, t1)
+        for a, b in self._cfg.slices(t0, t1):
+            if self._stop.is_set():
+                return
             self._set_time(b)  # sleeps until the slice has passed
             self._state_pub.publish(world_state_to_msg(run.state(Phase.WINDOW, a, b,
                                                                  self._plays(a))))  # fmt: skip
-            a = b
 
     def _payload_bits(self, n: int) -> int:
         frame = self._frame(n)

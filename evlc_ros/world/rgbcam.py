@@ -93,6 +93,7 @@ class SimRgbCamera:
         self._off = np.arctan((cx - u) / fx)
         self._cos = np.cos(self._off)
         self._rows = np.arange(self.height, dtype=np.float64)[:, None]
+        self._shades: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]] | None = None
         yy, xx = np.mgrid[0 : self.height, 0 : self.width].astype(np.float32)
         rr = ((xx - cx) / (self.width / 2)) ** 2 + ((yy - cy) / (self.width / 2)) ** 2
         vig = 1.0 - 0.12 * rr
@@ -147,9 +148,16 @@ class SimRgbCamera:
             for k in range(len(discs)):
                 i = order[k]  # farthest first in every column: nearer discs paint over
                 ok = hit[i, cols]
-                mask = (self._rows >= top[i, cols]) & (self._rows < bot[i, cols]) & ok[None, :]
-                col = (base[i] * shade[i, cols][:, None]).astype(np.float32)
-                img = np.where(mask[..., None], col[None, :, :], img)
+                # Paint in place over the columns the discs at this depth rank cover.
+                span = np.flatnonzero(ok)
+                if not span.size:
+                    continue
+                sl = slice(int(span[0]), int(span[-1]) + 1)
+                c = cols[sl]
+                ii = i[sl]
+                mask = (self._rows >= top[ii, c]) & (self._rows < bot[ii, c]) & ok[None, sl]
+                col = (base[ii] * shade[ii, c][:, None]).astype(np.float32)
+                np.copyto(img[:, sl], col[None, :, :], where=mask[..., None])
             img = self._leds(img, state, me, discs, depth)
         img = img * self._vignette
         if self.noise_sigma > 0:
@@ -170,13 +178,18 @@ class SimRgbCamera:
         z = np.maximum(np.minimum(tx, ty), 0.05) * self._cos
         floor_line = cy + fy * self.camera_height_m / z
         floor = self._rows >= floor_line[None, :]
-        # A little depth cue: the floor darkens towards the horizon, the walls towards the top.
-        g_floor = (0.8 + 0.2 * np.clip((self._rows - cy) / (self.height - cy), 0, 1)).astype(
-            np.float32
-        )
-        g_wall = (0.9 + 0.1 * np.clip(self._rows / max(cy, 1.0), 0, 1)).astype(np.float32)
-        fl = np.asarray(FLOOR_RGB, np.float32)[None, None, :] * g_floor[..., None]
-        wa = np.asarray(WALL_RGB, np.float32)[None, None, :] * g_wall[..., None]
+        if self._shades is None:
+            # A little depth cue: the floor darkens towards the horizon, the walls towards the
+            # top. Per row only: computed once.
+            rows = self._rows
+            g_floor = (0.8 + 0.2 * np.clip((rows - cy) / (self.height - cy), 0, 1)).astype(
+                np.float32
+            )
+            g_wall = (0.9 + 0.1 * np.clip(rows / max(cy, 1.0), 0, 1)).astype(np.float32)
+            fl = np.asarray(FLOOR_RGB, np.float32)[None, None, :] * g_floor[..., None]
+            wa = np.asarray(WALL_RGB, np.float32)[None, None, :] * g_wall[..., None]
+            self._shades = (fl, wa)
+        fl, wa = self._shades
         return np.where(floor[..., None], fl, wa).astype(np.float32)
 
     def _leds(

@@ -8,6 +8,7 @@ degrees, integer nanoseconds of ROS time. Geometry follows the Simple Swing env
 from __future__ import annotations
 
 import enum
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -125,3 +126,15 @@ def from_env_layout(
         Disc(j, float(pos[n + j, 0] * CM), float(pos[n + j, 1] * CM)) for j in range(N_LANDMARKS)
     )
     return robots, landmarks
+
+
+def time_mark_due(end_ns: int, windows: Iterable[tuple[int, int, int]]) -> bool:
+    """Whether the events of a WINDOW request ending at ``end_ns`` end with a time mark.
+
+    ``windows`` are the ``(sense, identify_end, exchange_end)`` of the steps seen on ``/step``.
+    The robots wait for the decoder's progress at the window ends only (docs/loop.md), so a
+    real-time slice that ends inside a known window goes without one: a mark is a message
+    through the decoder, led_communication_node and integration_msg_node. A whole window
+    (lockstep) or a slice of a step not seen is marked.
+    """
+    return not any(s < end_ns < x and end_ns != i for s, i, x in windows)

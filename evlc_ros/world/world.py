@@ -56,7 +56,9 @@ class WorldConfig:
         lockstep: True: sim time, every phase waits for every robot; False: real time.
         timing: the step's timing (docs/loop.md).
         pulse_us: LED pulse length (0: the line code's default).
-        slice_ms: real time: the windows are simulated in slices this long.
+        slice_ms: real time: the windows are simulated in slices at most this long.
+        slice_tail_ms: real time: a window's last slice; those before it double in length up
+            to ``slice_ms`` (0: all ``slice_ms``), see :meth:`slices`.
         barrier_timeout_s: lockstep: how long a phase waits for a robot before it goes on
             without it (reported).
         start_ns: sim time of the first step.
@@ -70,7 +72,8 @@ class WorldConfig:
     lockstep: bool = True
     timing: StepTiming = field(default_factory=StepTiming)
     pulse_us: int = 0
-    slice_ms: float = 5.0
+    slice_ms: float = 50.0
+    slice_tail_ms: float = 5.0
     barrier_timeout_s: float = 30.0
     start_ns: int = 1_000_000_000
 
@@ -83,8 +86,32 @@ class WorldConfig:
             )
         if self.episodes < 1 or self.steps < 1:
             raise ValueError('episodes and steps must be >= 1')
-        if self.slice_ms <= 0 or self.barrier_timeout_s <= 0:
-            raise ValueError('slice_ms and barrier_timeout_s must be > 0')
+        if self.slice_ms <= 0 or self.slice_tail_ms < 0 or self.barrier_timeout_s <= 0:
+            raise ValueError('slice_ms and barrier_timeout_s must be > 0, slice_tail_ms >= 0')
+
+    def slices(self, t0_ns: int, t1_ns: int) -> list[tuple[int, int]]:
+        """Real time: the slices ``[a, b)`` of the window ``[t0_ns, t1_ns)``, in order.
+
+        Counted back from the window's end: a tail of ``slice_tail_ms``, then slices twice as
+        long as the one after them, up to ``slice_ms``; the first takes what is left. Each
+        slice is a message through every robot's camera, encoder and decoder (1-3 ms of CPU
+        each on the development machine), so they should be few; the decoder's result for the
+        window is wanted soon after its end, so the last ones are short: a robot is done with
+        a slice before the next one ends (16.4 ms of window took ~5 ms here), and at the end
+        only the tail is left to do. At the default LED period a window is 19.2, 20, 10 and
+        5 ms; at 4 ms 38 slices of 50 ms, then 40, 20, 10 and 5.
+        """
+        if t1_ns <= t0_ns:
+            return []
+        longest = max(1, round(self.slice_ms * 1e6))
+        size = round(self.slice_tail_ms * 1e6) or longest
+        out: list[tuple[int, int]] = []
+        b = t1_ns
+        while b > t0_ns:
+            a = max(t0_ns, b - min(size, longest))
+            out.append((a, b))
+            b, size = a, 2 * size
+        return out[::-1]
 
     @property
     def base_period_us(self) -> int:
@@ -114,8 +141,10 @@ class StepRecord:
         links_expected, links_decoded, links_wrong, links_phantom: event-VLC frames: pairs
             (receiver, sender in view), of them received with the sender's content, received
             with other content, received from a robot not in view.
-        wall_ms: wall time of the step, turn to observation.
-        phase_ms: wall time of each phase of it (what the world waited for).
+        wall_ms: wall time of the step, turn to the last robot's command (real time: from the
+            step's start on the wall clock; a robot that missed the step: to its scoring).
+        phase_ms: lockstep: wall time of each phase (what the world waited for); real time:
+            ``observation`` and ``command``, when the last of each came (ms after the start).
         stalls: phases that went on without a robot (lockstep timeouts, real-time misses).
     """
 
@@ -188,6 +217,19 @@ class WorldRun:
             episode=self.episode, step=self.step, phase=phase, t_ns=t_ns, end_ns=end_ns,
             seed=self.config.seed + self.episode, robots=robots, landmarks=landmarks,
             leds=leds,
+        )  # fmt: skip
+
+    def next_sense_state(self, t_ns: int, angles: list[float]) -> WorldState:
+        """The SENSE state of the next step, as it will be once :meth:`turn` gets ``angles``.
+
+        Real time renders the RGB frame ahead of its sense time (docs/world.md): the turn only
+        rotates turntables, so the state after it is the layout with the reached angles.
+        """
+        reached = np.clip(np.asarray(angles, np.float64), 0.0, 180.0)
+        robots, landmarks = from_env_layout(self.env.positions, reached)
+        return WorldState(
+            episode=self.episode, step=self.step + 1, phase=Phase.SENSE, t_ns=t_ns, end_ns=t_ns,
+            seed=self.config.seed + self.episode, robots=robots, landmarks=landmarks,
         )  # fmt: skip
 
     # -- truth ------------------------------------------------------------------------------

@@ -1,0 +1,69 @@
+"""The real-time pieces of the world that need no ROS: window slices, sensing ahead, marks."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from evlc_ros.loop.step import StepTiming
+from evlc_ros.world.state import Phase, time_mark_due
+from evlc_ros.world.world import WorldConfig, WorldRun
+
+MS = 1_000_000
+
+
+def test_slices_cover_the_window_and_shorten_towards_its_end() -> None:
+    cfg = WorldConfig(slice_ms=50.0, slice_tail_ms=5.0)
+    for length in (54_200_000, 29_600_000, 1_970_000_000):
+        t0 = 7 * MS
+        slices = cfg.slices(t0, t0 + length)
+        assert slices[0][0] == t0
+        assert slices[-1] == (t0 + length - 5 * MS, t0 + length)
+        assert all(b == a2 for (_, b), (a2, _) in itertools.pairwise(slices))
+        sizes = [b - a for a, b in slices]
+        assert max(sizes) <= 50 * MS
+        # Back from the end each slice at most doubles the one after it.
+        assert all(s0 <= 2 * s1 for s0, s1 in itertools.pairwise(sizes[1:]))
+    assert [b - a for a, b in cfg.slices(0, 54_200_000)] == [19_200_000, 20 * MS, 10 * MS, 5 * MS]
+    assert len(cfg.slices(0, 1_970_000_000)) == 42
+
+
+def test_slices_of_a_short_window_and_without_a_tail() -> None:
+    assert WorldConfig().slices(0, 3 * MS) == [(0, 3 * MS)]
+    uniform = WorldConfig(slice_ms=10.0, slice_tail_ms=0.0).slices(0, 30 * MS)
+    assert uniform == [(0, 10 * MS), (10 * MS, 20 * MS), (20 * MS, 30 * MS)]
+    assert WorldConfig().slices(5, 5) == []
+    with pytest.raises(ValueError, match='slice_ms and barrier_timeout_s'):
+        WorldConfig(slice_ms=0.0)
+    with pytest.raises(ValueError, match='slice_tail_ms'):
+        WorldConfig(slice_tail_ms=-1.0)
+
+
+def test_the_sense_state_ahead_is_the_state_after_the_turn() -> None:
+    run = WorldRun(WorldConfig(episodes=1, steps=3))
+    run.reset(0)
+    angles = [min(180.0, a + 25.0) for a in run.angles]
+    sense = 2 * StepTiming().period_ns
+    ahead = run.next_sense_state(sense, angles)
+    run.turn(angles)
+    now = run.state(Phase.SENSE, sense, sense)
+    assert ahead == now
+    # Angles past the travel limits are clipped as the servo and the env clip them.
+    ahead = run.next_sense_state(sense, [200.0, -5.0, 90.0])
+    assert [r.turntable_deg for r in ahead.robots] == [180.0, 0.0, 90.0]
+    assert ahead.step == run.step + 1
+    assert ahead.phase is Phase.SENSE
+
+
+def test_time_marks_only_at_window_ends_of_a_step_seen() -> None:
+    ph = StepTiming().phases(10**9)
+    windows = [(ph.sense, ph.identify_end, ph.exchange_end)]
+    assert time_mark_due(ph.identify_end, windows)
+    assert time_mark_due(ph.exchange_end, windows)
+    assert not time_mark_due(ph.sense + 16 * MS, windows)
+    assert not time_mark_due(ph.identify_end + 1, windows)
+    # Lockstep's whole windows, and a slice before its /step came, are marked.
+    assert time_mark_due(ph.sense + 16 * MS, [])
+    assert time_mark_due(int(np.int64(ph.exchange_end) + 5 * MS), windows)
