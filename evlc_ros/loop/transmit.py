@@ -8,7 +8,10 @@ arrive, and answers with the frames to hand to the M5Stick now:
   landmarks stamped >= ``sense``: own angle (whole degrees), landmark bits, robot bits 0;
 - **frame 2** when the decoder's progress (an array's stamp) reaches ``identify_end``: the same
   state plus the robot bits of the senders decoded in the identify window ``[sense,
-  identify_end)``, in the identifying modes only.
+  identify_end)``, in the identifying modes only; or, in real time, once the clock passes
+  ``identify_end + frame2_grace`` (:meth:`StepTransmitter.poll`) with the senders decoded by
+  then, so that a decoder running late does not leave the exchange window to the old frame
+  (in lockstep the clock waits at ``identify_end`` for frame 2, so this never fires).
 
 Exactly one of each per step, each with a new 16-bit sequence number. Inputs may arrive
 before the ``/step`` they belong to (separate topics have no order), so recent samples are
@@ -139,6 +142,7 @@ class StepTransmitter:
         keep: int = 256,
         free_run: bool = False,
         neighbour_horizon_s: float = 1.0,
+        frame2_grace_s: float | None = None,
     ) -> None:
         if not 1 <= robot <= PAYLOAD_ROBOT_BITS:
             raise ValueError(f'robot must be 1..{PAYLOAD_ROBOT_BITS}, got {robot}')
@@ -148,6 +152,11 @@ class StepTransmitter:
             raise ValueError(f'keep must be >= 1, got {keep}')
         if neighbour_horizon_s <= 0:
             raise ValueError(f'neighbour_horizon_s must be > 0, got {neighbour_horizon_s}')
+        if frame2_grace_s is not None and frame2_grace_s <= 0:
+            # 0 would fire as the clock reaches identify_end, before the decoder can be there
+            raise ValueError(f'frame2_grace_s must be > 0 or None, got {frame2_grace_s}')
+        #: Real time: frame 2 by the clock this long after identify_end (None: never).
+        self.frame2_grace_ns = None if frame2_grace_s is None else round(frame2_grace_s * NS_PER_S)
         self.robot = robot
         self.mode = Mode(mode)
         self._seq = first_seq
@@ -262,6 +271,24 @@ class StepTransmitter:
             self._progress = stamp_ns
         return self._advance()
 
+    def poll(self, now_ns: int) -> list[Transmission]:
+        """The clock: frame 2 with the senders decoded so far once it is past its deadline."""
+        deadline = self.frame2_deadline_ns
+        if deadline is None or now_ns < deadline:
+            return []
+        out = self._advance(clock_past=True)
+        if any(t.kind == FrameKind.SECOND for t in out):
+            self.counters['frame2_by_clock'] += 1
+        return out
+
+    @property
+    def frame2_deadline_ns(self) -> int | None:
+        """When :meth:`poll` sends frame 2 without the decoder (None: nothing to wait for)."""
+        st = self._step
+        if self.frame2_grace_ns is None or st is None or st.second is not None:
+            return None
+        return st.phases.identify_end + self.frame2_grace_ns
+
     # -- decisions ----------------------------------------------------------------------------
     def _next_seq(self) -> int:
         seq = self._seq
@@ -290,7 +317,7 @@ class StepTransmitter:
         self.last = tx
         return tx
 
-    def _advance(self) -> list[Transmission]:
+    def _advance(self, *, clock_past: bool = False) -> list[Transmission]:
         if self._step is None:
             return self._state_changes() if self._free_run else []
         st, out = self._step, []
@@ -303,7 +330,8 @@ class StepTransmitter:
             msg = SwingMessage(float(_quantize(joint[1])), int(marks[1]), 0)
             st.first = self._emit(FrameKind.FIRST, msg, ph.sense)
             out.append(st.first)
-        if st.second is None and self._progress is not None and self._progress >= ph.identify_end:
+        decoded = self._progress is not None and self._progress >= ph.identify_end
+        if st.second is None and st.first is not None and (decoded or clock_past):
             robots = 0
             if st.mode.identifies:
                 robots = robot_bits(self._senders(ph.sense, ph.identify_end), self.robot)

@@ -105,6 +105,11 @@ class LedCommunicationConfig:
         1.0, 'free running: a decoded robot counts as in sight this long (decoder time), s',
         min_value=0.01, max_value=60.0, read_only=True,
     )  # fmt: skip
+    frame2_grace_s: float = param(
+        0.005, 'real time: send frame 2 this long after identify_end with the senders decoded '
+        'by then, if the decoder is not there yet, s (0: wait for the decoder; lockstep waits '
+        'at identify_end)', min_value=0.0, max_value=1.0, read_only=True,
+    )  # fmt: skip
     first_seq: int = param(0, 'sequence number of the first frame', min_value=0,
                            max_value=SEQ_MOD - 1, read_only=True)  # fmt: skip
     leds_off_on_exit: bool = param(True, 'turn the LEDs off when the node stops')
@@ -137,8 +142,11 @@ class LedCommunicationNode(Node):
         self._key = load_key(cfg.key_file) if cfg.key_file else None
         self._tx = StepTransmitter(
             cfg.robot_id, Mode(cfg.mode), first_seq=cfg.first_seq,
-            neighbour_horizon_s=cfg.neighbour_timeout_s,
+            neighbour_horizon_s=cfg.neighbour_timeout_s, frame2_grace_s=cfg.frame2_grace_s or None,
         )  # fmt: skip
+        # Frame 2's real-time deadline, on the ROS clock (sim time under use_sim_time).
+        self._frame2_timer = self.create_timer(1.0, self._on_frame2_deadline, autostart=False)
+        self._frame2_armed: int | None = None
         self._stats: Counter[str] = Counter()
         self._last_error = ''
         self._problems_reported = 0
@@ -271,6 +279,25 @@ class LedCommunicationNode(Node):
             code = LineCode(period)
         return period, code.pulse
 
+    def _on_frame2_deadline(self) -> None:
+        self._frame2_timer.cancel()
+        self._frame2_armed = None
+        self._send(self._tx.poll(self.get_clock().now().nanoseconds))
+
+    def _arm_frame2(self) -> None:
+        """Keep the timer on frame 2's deadline while frame 2 is to send (after each input)."""
+        deadline = self._tx.frame2_deadline_ns
+        if deadline == self._frame2_armed:
+            return
+        self._frame2_armed = deadline
+        if deadline is None:
+            self._frame2_timer.cancel()
+            return
+        # Past it already (frame 1 was still missing): look again in 5 ms.
+        wait = max(deadline - self.get_clock().now().nanoseconds, 5_000_000)
+        self._frame2_timer.timer_period_ns = wait
+        self._frame2_timer.reset()
+
     def _send(self, txs: list[Transmission]) -> None:
         cfg = self._params.config
         if self._tx.last_error and self._tx.last_error != self._tx_error_logged:
@@ -296,6 +323,7 @@ class LedCommunicationNode(Node):
                 radio.header.stamp = out.header.stamp
                 self._radio_pub.publish(radio)
                 self._stats['radio_frames'] += 1
+        self._arm_frame2()
 
     def _transmit(self) -> bool:
         """Hand the current frame to the stick; on failure it stays pending for the timer."""

@@ -200,3 +200,28 @@ def test_robot_bits_use_layout_indices() -> None:
         robot_bits([17], own=1)
     with pytest.raises(ValueError, match='robot must be'):
         StepTransmitter(0)
+
+
+def test_real_time_frame2_by_the_clock_with_the_senders_decoded_so_far() -> None:
+    tx = StepTransmitter(1, frame2_grace_s=0.005)
+    tx.on_step(0, 1, P1)
+    assert tx.frame2_deadline_ns == P1.identify_end + 5_000_000
+    assert tx.poll(P1.identify_end + 6_000_000) == []  # frame 1 first: no state yet
+    tx.on_joint(44.6, P1.sense)
+    tx.on_landmarks(0b101, P1.sense)
+    tx.on_frames(P1.sense + 1000, [2])  # the decoder is behind: it reached sense + 1 us
+    assert tx.poll(P1.identify_end) == []  # the clock at identify_end: still waiting
+    assert tx.poll(P1.identify_end + 4_999_999) == []
+    (f2,) = tx.poll(P1.identify_end + 5_000_000)
+    assert f2.kind == FrameKind.SECOND
+    assert f2.message == SwingMessage(45.0, 0b101, 0b10)  # robot 2, decoded by then
+    assert f2.stamp_ns == P1.identify_end
+    assert tx.frame2_deadline_ns is None
+    assert tx.on_frames(P1.identify_end, [3]) == []  # the decoder catching up sends nothing
+    assert tx.counters['frame2_by_clock'] == 1
+    # Without a grace (lockstep, or a node told to wait) the clock never sends it.
+    wait = StepTransmitter(1)
+    _run_step(wait)
+    assert wait.frame2_deadline_ns is None
+    with pytest.raises(ValueError, match='frame2_grace_s'):
+        StepTransmitter(1, frame2_grace_s=0.0)

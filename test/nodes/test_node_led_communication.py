@@ -77,7 +77,9 @@ class Rig:
             f'evlc_ros.nodes.{NODE}',
             {'robot_id': robot, 'mode': mode, 'port': str(self.stick.path),
              'ack_timeout_s': 0.05, 'heartbeat_period_s': 0.1,
-             'device_timeout_s': proto.HEARTBEAT_TIMEOUT_S, **params},
+             'device_timeout_s': proto.HEARTBEAT_TIMEOUT_S,
+             # the steps lie in 1970 on this wall-clock node: frame 2 follows the decoder
+             'frame2_grace_s': 0.0, **params},
             tmp / f'{NODE}.log',
         )  # fmt: skip
         self.start = 1000 * NS_PER_S
