@@ -9,6 +9,7 @@ the decoding is evlc_ros.events.evt3 and evlc_ros.link.decoder.
 
 from __future__ import annotations
 
+import array
 from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any
@@ -115,8 +116,11 @@ class DecoderNode(Node):
         ev = np.zeros(64, EVENT_DTYPE)
         ev['t'] = np.arange(64) * 50
         ev['p'] = np.arange(64) % 2
-        data = Evt3Encoder(64, 64).encode(ev)
-        Evt3Decoder(64, 64).feed(data)
+        # A deserialized packet's events are a writable buffer (array.array), and numba
+        # compiles read-only arrays (bytes) separately: warm up the type the packets bring,
+        # else the first real packet loads another kernel (~0.3 s of backlog at start).
+        data = array.array('B', Evt3Encoder(64, 64).encode(ev))
+        Evt3Decoder(64, 64, polarity=1).feed(data)
         self._make_decoder(self._params.config, 64, 64).feed(ev, t_end_us=int(ev['t'][-1]))
 
     # -- parameters -------------------------------------------------------------------------
