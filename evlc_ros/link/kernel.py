@@ -463,7 +463,14 @@ def _offer(
     # Likewise a seeking track started by a few stray pixels (a halo or noise just before the
     # LED's edge) holds a wrong last edge: a burst far heavier than any it has seen knows
     # better, e.g. the first SYNC of a close LED after a dark gap.
-    if prev > ti[k, T_LAST] + params[P_PERIOD] or (
+    # Not while the burst already sits a valid interval after the track's last edge: then the
+    # track is in step and the pixel's later onset was a stray (noise, flicker), which would
+    # reset a frame in flight.
+    period = params[P_PERIOD]
+    tol = params[P_TOL]
+    u = (t - ti[k, T_LAST]) / period
+    in_step = 2.0 - tol <= u <= 6.0 + tol and abs(u - np.rint(u)) <= tol
+    if (prev > ti[k, T_LAST] + period and not in_step) or (
         ti[k, T_STATE] == SEEKING and prev > NEVER and w > 4.0 * typical
     ):
         if ti[k, T_STATE] == IN_FRAME:

@@ -269,3 +269,29 @@ def test_off_events_change_nothing_and_the_evt3_path_agrees() -> None:
     assert key == [(f.sender, f.seq, f.t_us, round(f.x, 6)) for f in on_only]
     assert key == [(f.sender, f.seq, f.t_us, round(f.x, 6)) for f in via_evt3]
     assert dec.counters['off_events'] == 0  # the EVT3 decoder dropped them
+
+
+def test_a_stray_onset_on_the_grid_does_not_reset_a_frame_in_flight() -> None:
+    # Between two rising edges 4 or 6 periods apart, a few of the LED's pixels fire a stray
+    # ON event exactly halfway: on the grid from both edges, so their onsets stay periodic.
+    # When such a pixel opens the next edge's burst, its previous onset is the stray, later
+    # than the track's last edge; the track, in step, must keep its own last edge.
+    rng = np.random.default_rng(33)
+    sched = edge_schedule(_frames(5, 8), CODE, t0_us=500, repeat=2)
+    ev = led_events(sched.t_us, sched.level, 300, 200, rng, jitter_us=3.0)
+    rises = sched.t_us[sched.level > 0.5]
+    gaps = np.diff(rises)
+    strays = []
+    pix = np.unique(ev[['x', 'y']])
+    for a, g in zip(rises[:-1].tolist(), gaps.tolist(), strict=True):
+        if g in (400, 600):
+            some = pix[rng.random(pix.size) < 0.2]
+            e = np.zeros(some.size, EVENT_DTYPE)
+            e['x'], e['y'], e['p'] = some['x'], some['y'], 1
+            e['t'] = a + g // 2 + 55  # the LED's latency, so on the grid of its pixels
+            strays.append(e)
+    out, dec = _decode(merge(ev, *strays))
+    assert len(strays) > 20
+    # Without the rule 2 of the 16 plays decoded; a stray burst can still cost a SYNC edge.
+    assert len(out) >= len(sched.frame_ends_us) - 2
+    assert dec.counters['track_resets'] == 0
