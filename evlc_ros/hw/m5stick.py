@@ -10,7 +10,6 @@ device: the state and the counters say what happened.
 
 from __future__ import annotations
 
-import contextlib
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -19,6 +18,7 @@ from typing import Any
 import serial
 
 from evlc_ros.hw import m5stick_proto as proto
+from evlc_ros.hw.serial_port import OPEN_ERRORS, close_port, open_port, port_fileno
 
 
 class M5StickLink:
@@ -64,12 +64,7 @@ class M5StickLink:
 
     def fileno(self) -> int | None:
         """The open port's file descriptor (None when closed or a URL without one)."""
-        if self._port is None:
-            return None
-        try:
-            return int(self._port.fileno())
-        except (AttributeError, OSError, ValueError):  # loop:// and other URL handlers
-            return None
+        return port_fileno(self._port)
 
     def open(self) -> bool:
         """Open the port if it is closed and the backoff allows; True when open."""
@@ -79,13 +74,8 @@ class M5StickLink:
         if now < self._next_open:
             return False
         try:
-            port = serial.serial_for_url(self.url, do_not_open=True, baudrate=self.baudrate,
-                                         timeout=0, write_timeout=0.5)  # fmt: skip
-            # Held low before opening: on the M5StickC, DTR/RTS drive EN/GPIO0 (auto-reset).
-            port.dtr = False
-            port.rts = False
-            port.open()
-        except (serial.SerialException, OSError, ValueError) as exc:
+            port = open_port(self.url, self.baudrate)
+        except OPEN_ERRORS as exc:
             self._failed_open(str(exc))
             return False
         self._port = port
@@ -103,8 +93,7 @@ class M5StickLink:
     def close(self) -> None:
         """Close the port (the next call reopens it)."""
         if self._port is not None:
-            with contextlib.suppress(serial.SerialException, OSError):
-                self._port.close()
+            close_port(self._port)
         self._port = None
 
     def _lost(self, exc: Exception) -> None:

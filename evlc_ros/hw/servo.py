@@ -14,7 +14,6 @@ bad device: the state and the counters say what happened.
 
 from __future__ import annotations
 
-import contextlib
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -24,6 +23,7 @@ from typing import Any, Protocol
 import serial
 
 from evlc_ros.hw import servo_proto as proto
+from evlc_ros.hw.serial_port import OPEN_ERRORS, close_port, open_port, port_fileno
 
 #: A reported angle this close to the target counts as arrived, degrees (the line's
 #: resolution is 0.01).
@@ -155,12 +155,7 @@ class ServoLink:
 
     def fileno(self) -> int | None:
         """The open port's file descriptor (None when closed or a URL without one)."""
-        if self._port is None:
-            return None
-        try:
-            return int(self._port.fileno())
-        except (AttributeError, OSError, ValueError):  # loop:// and other URL handlers
-            return None
+        return port_fileno(self._port)
 
     @property
     def info(self) -> proto.Info | None:
@@ -205,13 +200,8 @@ class ServoLink:
         if self._clock() < self._next_open:
             return False
         try:
-            port = serial.serial_for_url(self.url, do_not_open=True, baudrate=self.baudrate,
-                                         timeout=0, write_timeout=0.5)  # fmt: skip
-            # Held low: on ESP32/Arduino boards DTR/RTS reset the controller.
-            port.dtr = False
-            port.rts = False
-            port.open()
-        except (serial.SerialException, OSError, ValueError) as exc:
+            port = open_port(self.url, self.baudrate)
+        except OPEN_ERRORS as exc:
             self._retry_later(f'cannot open {self.url}: {exc}')
             self.stats['open_failures'] += 1
             return False
@@ -252,8 +242,7 @@ class ServoLink:
     def close(self) -> None:
         """Close the port (the next command or poll reopens it)."""
         if self._port is not None:
-            with contextlib.suppress(serial.SerialException, OSError):
-                self._port.close()
+            close_port(self._port)
         self._port = None
 
     def _lost(self, exc: Exception) -> None:
