@@ -22,6 +22,9 @@ from evlc_ros.link.frame import FrameError, FrameFormat, Reason, ReplayWindow, f
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
 from evlc_ros.swing.layout import SwingMessage
 
+# Frames remembered for duplicate suppression (a repeat of a frame within merge_us).
+RECENT = 256
+
 
 @dataclass(frozen=True, slots=True)
 class Intrinsics:
@@ -220,7 +223,10 @@ class LinkDecoder:
     def reset(self) -> None:
         """Forget all tracks and partial frames (e.g. after a gap in the stream)."""
         self._state = kernel.KernelState(self.config.width, self.config.height)
-        self._recent: deque[tuple[int, bytes]] = deque(maxlen=256)
+        # The last RECENT frames emitted, for duplicates: in order, and their times by bytes
+        # (one dict lookup per candidate instead of a scan of all of them).
+        self._recent: deque[tuple[int, bytes]] = deque()
+        self._recent_by_raw: dict[bytes, list[int]] = {}
 
     @property
     def counters(self) -> dict[str, int]:
@@ -247,7 +253,7 @@ class LinkDecoder:
         s = self._state
         while True:
             used, n_out = kernel.run(
-                ev[start:], t_end, s.pixels,
+                ev[start:], t_end, s.pixels, s.busy,
                 s.bursts_i, s.bursts_f, s.ring, s.burst_cell, s.tracks_i, s.tracks_f,
                 s.track_bytes, s.track_cell, s.free, s.reach, self._params,
                 self._len_base, self._len_off, s.counters, s.pend_k, s.pend_t, s.pend_ptr,
@@ -297,6 +303,16 @@ class LinkDecoder:
         t_end = self._evt3.last_time if self._evt3.first_time is not None else None
         return self.feed(decoded.events, t_end_us=t_end)
 
+    def _remember(self, t_edge: int, raw: bytes) -> None:
+        self._recent.append((t_edge, raw))
+        self._recent_by_raw.setdefault(raw, []).append(t_edge)
+        if len(self._recent) > RECENT:
+            t_old, raw_old = self._recent.popleft()
+            times = self._recent_by_raw[raw_old]
+            times.remove(t_old)
+            if not times:
+                del self._recent_by_raw[raw_old]
+
     def _check(self, n_out: int) -> list[DecodedFrame]:
         """Check the kernel's candidates and merge those that carry one frame."""
         c = self.config
@@ -314,7 +330,8 @@ class LinkDecoder:
         frames = []
         for raw, rows in groups:
             t_edge = int(self._out_i[rows[0], kernel.O_TEDGE])
-            if any(r == raw and abs(t - t_edge) <= self._merge_us for t, r in self._recent):
+            seen = self._recent_by_raw.get(raw)
+            if seen is not None and any(abs(t - t_edge) <= self._merge_us for t in seen):
                 self.rejected['duplicate'] += len(rows)
                 continue
             try:
@@ -328,14 +345,18 @@ class LinkDecoder:
             if fr.authenticated and not self._replay.check(fr.sender, fr.seq):
                 self.rejected[Reason.REPLAY.value] += len(rows)
                 continue
-            w = self._out_f[rows, kernel.O_W]
-            x = float(np.average(self._out_f[rows, kernel.O_X], weights=w))
-            y = float(np.average(self._out_f[rows, kernel.O_Y], weights=w))
-            dev = float(np.min(self._out_f[rows, kernel.O_DEV]))
+            # Plain Python: a frame has a handful of rows, numpy's call overhead would dominate.
+            of = self._out_f
+            w = [float(of[r, kernel.O_W]) for r in rows]
+            sw = sum(w)
+            x = sum(float(of[r, kernel.O_X]) * wr for r, wr in zip(rows, w, strict=True)) / sw
+            y = sum(float(of[r, kernel.O_Y]) * wr for r, wr in zip(rows, w, strict=True)) / sw
+            dev = min(float(of[r, kernel.O_DEV]) for r in rows)
+            t_done = min(int(self._out_i[r, kernel.O_TDONE]) for r in rows)
             frames.append(
                 DecodedFrame(
-                    t_us=int(np.min(self._out_i[rows, kernel.O_TEDGE])),
-                    t_done_us=int(np.min(self._out_i[rows, kernel.O_TDONE])),
+                    t_us=t_edge,
+                    t_done_us=t_done,
                     sender=fr.sender,
                     seq=fr.seq,
                     swing=fr.swing,
@@ -346,9 +367,9 @@ class LinkDecoder:
                     quality=max(0.0, 1.0 - dev / c.tolerance),
                     authenticated=fr.authenticated,
                     leds=len(rows),
-                    weight=float(np.mean(w)),
+                    weight=sw / len(w),
                 )
             )
-            self._recent.append((t_edge, raw))
+            self._remember(t_edge, raw)
         frames.sort(key=lambda f: f.t_done_us)
         return frames

@@ -3,9 +3,14 @@
 ROS-free. One pass over time-ordered events, no per-event Python:
 
 0. **Onsets.** A pixel's first ON event after a quiet gap is an onset; its events count only
-   while that onset followed the pixel's previous one by a valid line-code interval. LED
-   pixels fire at every edge and pass; background activity, flicker and passing texture are
-   dropped at once, before they cost anything else.
+   while that onset followed the pixel's last valid onset by a valid line-code interval (its
+   chain). LED pixels fire at every edge and pass; background activity and passing texture
+   are dropped at once, before they cost anything else. A stray onset between two edges
+   (flicker, noise) does not break an established chain (two valid intervals in a row): the
+   next edge is still a valid interval after the last. A flickering lamp fires its pixels a
+   few periods apart, and some of those intervals land on the grid; its short intervals off
+   the grid mark its coarse cell *busy*, and in a busy cell a pixel counts only with two valid
+   intervals in a row, each within a tighter tolerance (``BUSY_TOL_US``).
 1. **Bursts.** An LED's rising edge makes every pixel of its image fire ON events within a few
    tens of microseconds. ON events are joined into a burst when an open burst lies in the same
    or a neighbouring cell of a fine grid (``BURST_CELL`` px), and two dense open bursts that
@@ -156,11 +161,20 @@ COUNTER_NAMES = (
 N_PARAMS = 10
 NEVER = -(1 << 62)
 # Per-pixel state columns (KernelState.pixels).
-PX_LAST, PX_ONSET, PX_PREV, PX_OK, NPX = 0, 1, 2, 3, 4
+PX_LASTOK, PX_ONSET, PX_PREV, PX_ANCHOR, NPX = 0, 1, 2, 3, 4
 # How many events ahead the pixel state is prefetched. Background and flicker events hit
 # pixels last touched a second ago, so their state is in DRAM: waiting for each in turn cost
 # most of the kernel's time (measured: 1.4-1.6x faster on the bench streams with it).
 PREFETCH_AHEAD = 24
+# Flicker. A TRACK_CELL cell is busy while it counted BUSY_COUNT or more short intervals off
+# the period grid (pixel onsets under BUSY_WINDOW_US apart: a 100/120 Hz lamp's are) in this
+# or the previous window. In the bench's 100 Hz lamp a cell counts several hundred per window;
+# a weak LED's pixels, whose latency jitter sometimes passes the tolerance, about a hundred.
+BUSY_COUNT = 128
+BUSY_WINDOW_US = 10_000.0
+# Interval tolerance in a busy cell (never above the usual one): an LED pixel's onsets jitter by
+# under 30 us (p99 of the bench's LED core in the lamp, at 100 and 250 us), flicker's are random.
+BUSY_TOL_US = 30.0
 
 
 @intrinsic
@@ -197,8 +211,9 @@ class KernelState:
     width: int
     height: int
     # Per pixel, side by side so that an event touches one cache line: the time of its last
-    # ON event, of its latest onset (first ON after a quiet gap), of the onset before that,
-    # and whether the latest onset was periodic (1) or not (0).
+    # ON event << 3 | its chain state + 2 (2: two valid intervals in a row, 1: one, 0: none,
+    # -1 / -2: this onset a stray, the chain holds), the time of its latest onset (first ON
+    # after a quiet gap), of the onset that one was checked against, and of its last valid one.
     pixels: I64 = field(init=False)
     bursts_i: I64 = field(init=False)
     bursts_f: F64 = field(init=False)
@@ -215,12 +230,15 @@ class KernelState:
     counters: I64 = field(init=False)
     clock: I64 = field(init=False)  # latest event time processed
     reach: I64 = field(init=False)  # largest recent edge footprint (half size, px), its time
+    # Per TRACK_CELL cell: start of the current window, off-grid short intervals in it, in the
+    # window before.
+    busy: I64 = field(init=False)
 
     def __post_init__(self) -> None:
         gw, gh = self.width // BURST_CELL + 1, self.height // BURST_CELL + 1
         tw, th = self.width // TRACK_CELL + 1, self.height // TRACK_CELL + 1
         self.pixels = np.full((self.height, self.width, NPX), NEVER, np.int64)
-        self.pixels[:, :, PX_OK] = 0
+        self.pixels[:, :, PX_LASTOK] = (NEVER >> 3) | 2  # never fired, not periodic
         self.bursts_i = np.zeros((MAX_BURSTS, NB_I), np.int64)
         self.bursts_f = np.zeros((MAX_BURSTS, NB_F), np.float64)
         self.ring = np.zeros(2, np.int64)
@@ -238,6 +256,8 @@ class KernelState:
         self.counters = np.zeros(N_COUNTERS, np.int64)
         self.clock = np.full(1, np.iinfo(np.int64).min // 2, np.int64)
         self.reach = np.array([0, NEVER], np.int64)
+        self.busy = np.zeros((th, tw, 3), np.int64)
+        self.busy[:, :, 0] = NEVER
 
 
 @njit(cache=True)
@@ -428,8 +448,15 @@ def _offer(
     edge's tail. Then the edge is committed.
     """
     pend = ti[k, T_PEND]
+    typical = tf[k, TF_W]
+    noise = ti[k, T_EDGES] >= 2 and typical >= 4.0 and w < params[P_NOISE_FRAC] * typical
     if pend != NO_PENDING:
         if t - pend < params[P_SETTLE]:
+            if noise:
+                # Noise inside the gate (flicker, background) never replaces an edge, however
+                # well it happens to sit on the period grid.
+                counters[C_NOISE_BURSTS] += 1
+                return n_out
             # Keep the burst that sits best on the period grid; the heavier one when both do.
             period = params[P_PERIOD]
             u_new = (t - ti[k, T_LAST]) / period
@@ -453,8 +480,7 @@ def _offer(
             k, t_now, ti, tf, tb, params, len_base, len_off, counters, out_i, out_f, out_b,
             n_out,
         )  # fmt: skip
-    typical = tf[k, TF_W]
-    if ti[k, T_EDGES] >= 2 and typical >= 4.0 and w < params[P_NOISE_FRAC] * typical:
+    if noise:
         counters[C_NOISE_BURSTS] += 1
         return n_out
     # The burst's pixel had an onset after the track's last edge that the track never saw
@@ -768,6 +794,7 @@ def run(
     ev: npt.NDArray[np.void],
     t_end: int,
     px: I64,
+    busy: I64,
     bi: I64,
     bf: F64,
     ring: I64,
@@ -811,6 +838,8 @@ def run(
     u_lo = 2.0 - tol
     u_hi = 6.0 + tol
     merge_dt = window // 4
+    busy_q = BUSY_WINDOW_US
+    busy_tol = min(tol, BUSY_TOL_US / period)
     height, width, _ = px.shape
     gh, gw = bcells.shape
     n_out = 0
@@ -867,16 +896,53 @@ def run(
             continue
         n_on += 1
         # Onset filter: a pixel's first ON event after a quiet gap is an onset; the pixel's
-        # events count only while its latest onset came a valid line-code interval after
-        # the one before. An LED pixel fires at every edge, so it passes; background
-        # activity, flicker (10 ms apart) and moving texture (one passage) do not.
-        if t - px[y, x, PX_LAST] > onset_gap:
-            u = (t - px[y, x, PX_ONSET]) / period
-            px[y, x, PX_OK] = u_lo <= u <= u_hi and abs(u - np.rint(u)) <= tol
-            px[y, x, PX_PREV] = px[y, x, PX_ONSET]
+        # events count only while its latest onset came a valid line-code interval after its
+        # last valid one. An LED pixel fires at every edge, so it passes; background activity,
+        # flicker and moving texture (one passage) do not. In a cell where flicker is seen
+        # (busy), a pixel must have two valid intervals in a row, within a tighter tolerance.
+        f0 = px[y, x, PX_LASTOK]
+        okv = (f0 & 7) - 2
+        is_busy = False
+        if t - (f0 >> 3) > onset_gap:
+            qy = y // TRACK_CELL
+            qx = x // TRACK_CELL
+            is_busy = max(busy[qy, qx, 1], busy[qy, qx, 2]) >= BUSY_COUNT
+            onset = px[y, x, PX_ONSET]
+            anchor = px[y, x, PX_ANCHOR]
+            streak = abs(okv)
+            tl = busy_tol if is_busy else tol
+            u = (t - onset) / period
+            ref = onset
+            ok = u_lo <= u <= u_hi and abs(u - np.rint(u)) <= tl
+            if not ok and streak >= 2 and anchor != onset:
+                # A stray onset (flicker, noise) after an established pixel's last valid one
+                # does not break its chain: the LED's next edge is a valid interval after it.
+                ua = (t - anchor) / period
+                ok = u_lo <= ua <= u_hi and abs(ua - np.rint(ua)) <= tl
+                ref = anchor
+            if ok:
+                okv = min(streak + 1, 2)
+                px[y, x, PX_ANCHOR] = t
+                px[y, x, PX_PREV] = ref
+            else:
+                # Flicker marks its cell busy: short intervals off the period grid (an LED
+                # pixel that missed an edge is still on the grid; a quiet one waking up is long).
+                if t - onset < busy_q and (u < u_lo or abs(u - np.rint(u)) > tol):
+                    if t - busy[qy, qx, 0] > busy_q:
+                        busy[qy, qx, 0] = t
+                        busy[qy, qx, 2] = busy[qy, qx, 1]
+                        busy[qy, qx, 1] = 0
+                    busy[qy, qx, 1] += 1
+                px[y, x, PX_PREV] = onset
+                # An established chain survives a stray whose next edge can still follow.
+                okv = -streak if streak >= 2 and t - anchor <= u_hi * period else 0
             px[y, x, PX_ONSET] = t
-        px[y, x, PX_LAST] = t
-        if px[y, x, PX_OK] == 0:
+        elif okv == 1:
+            qy = y // TRACK_CELL
+            qx = x // TRACK_CELL
+            is_busy = max(busy[qy, qx, 1], busy[qy, qx, 2]) >= BUSY_COUNT
+        px[y, x, PX_LASTOK] = (t << 3) | (okv + 2)
+        if okv <= 0 or (okv == 1 and is_busy):
             n_not_periodic += 1
             continue
         cx = x // BURST_CELL

@@ -63,3 +63,42 @@ def merge(*arrays: EventArray) -> EventArray:
     """Time-ordered union."""
     e = np.concatenate(arrays)
     return e[np.argsort(e['t'], kind='stable')]
+
+
+def flicker_events(
+    t0: int,
+    t1: int,
+    box: tuple[int, int, int, int],
+    rng: np.random.Generator,
+    hz: float = 100.0,
+    depth: float = 0.5,
+    threshold: float = 0.2,
+    step_us: int = 5,
+) -> EventArray:
+    """ON events of a lamp flickering at ``hz`` over the pixels of ``box`` (x0, y0, x1, y1).
+
+    Each pixel fires when the log intensity has risen by its contrast threshold (10 %
+    mismatch between pixels) since its last event, as a sensor does; falling halves fire
+    nothing here (the decoder reads ON events only).
+    """
+    x0, y0, x1, y1 = box
+    gy, gx = np.mgrid[y0:y1, x0:x1]
+    xs, ys = gx.ravel(), gy.ravel()
+    thr = threshold * (1.0 + 0.1 * rng.standard_normal(xs.size))
+    ts = np.arange(t0, t1, step_us)
+    logi = np.log1p(depth * np.sin(2 * np.pi * hz * ts * 1e-6 + rng.uniform(0, 2 * np.pi)))
+    ref = logi[0] - rng.uniform(0, 1, xs.size) * thr
+    out_t, out_i = [], []
+    for k in range(1, ts.size):
+        # Reference follows falls (OFF events, not emitted); rises past it fire ON.
+        ref = np.minimum(ref, logi[k])
+        fire = logi[k] - ref >= thr
+        if fire.any():
+            idx = np.flatnonzero(fire)
+            out_i.append(idx)
+            out_t.append(np.full(idx.size, ts[k]) + rng.integers(0, step_us, idx.size))
+            ref[idx] += thr[idx]
+    i = np.concatenate(out_i)
+    e = np.zeros(i.size, EVENT_DTYPE)
+    e['x'], e['y'], e['t'], e['p'] = xs[i], ys[i], np.concatenate(out_t), 1
+    return e[np.argsort(e['t'], kind='stable')]

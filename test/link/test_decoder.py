@@ -295,3 +295,26 @@ def test_a_stray_onset_on_the_grid_does_not_reset_a_frame_in_flight() -> None:
     # Without the rule 2 of the 16 plays decoded; a stray burst can still cost a SYNC edge.
     assert len(out) >= len(sched.frame_ends_us) - 2
     assert dec.counters['track_resets'] == 0
+
+
+def test_stray_onsets_off_the_grid_do_not_break_the_pixels_chain() -> None:
+    # Flicker or noise makes most of the LED's pixels fire once between two edges, off the
+    # period grid. An established pixel's next edge is still a valid interval after its last
+    # edge, so it keeps counting (without that, 4 of the 16 plays decoded).
+    rng = np.random.default_rng(34)
+    sched = edge_schedule(_frames(5, 8), CODE, t0_us=500, repeat=2)
+    ev = led_events(sched.t_us, sched.level, 300, 200, rng, jitter_us=3.0)
+    rises = sched.t_us[sched.level > 0.5]
+    pix = np.unique(ev[['x', 'y']])
+    strays = []
+    for a, g in zip(rises[:-1].tolist(), np.diff(rises).tolist(), strict=True):
+        if g >= 400:
+            some = pix[rng.random(pix.size) < 0.6]
+            e = np.zeros(some.size, EVENT_DTYPE)
+            e['x'], e['y'], e['p'] = some['x'], some['y'], 1
+            e['t'] = a + 60 + 150 + rng.integers(0, 20, some.size)  # 1.5-1.7 p after the edge
+            strays.append(e)
+    out, dec = _decode(merge(ev, *strays))
+    assert sum(s.size for s in strays) > 500
+    assert len(out) == len(sched.frame_ends_us)
+    assert dec.counters['track_resets'] == 0

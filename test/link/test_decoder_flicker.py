@@ -1,0 +1,56 @@
+"""An LED inside a flickering lamp, rendered by the event-camera simulator (sensor model)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from evlc_ros.events.sim import Simulator
+from evlc_ros.events.sim.params import SensorParams
+from evlc_ros.events.sim.scene import Ambient, Led, Scene
+from evlc_ros.events.sim.schedule import Schedule
+from evlc_ros.link.decoder import DecoderConfig, LinkDecoder
+from evlc_ros.link.frame import Frame, pack
+from evlc_ros.link.linecode import LineCode, edge_schedule, frame_duration_us
+from evlc_ros.swing.layout import SwingMessage
+
+
+def _flicker_scene(period_us: int, duration_us: int) -> tuple[Scene, dict[int, bytes]]:
+    """One LED at 1 m in front of a 100 Hz lamp (50 % depth) filling 120 x 120 px around it."""
+    code = LineCode(period_us)
+    frames, t = {}, 1000
+    while True:
+        raw = pack(Frame(7, 100 + len(frames), SwingMessage(float(len(frames)), 5, 2)))
+        t += frame_duration_us(raw, code)
+        if t > duration_us - 4 * period_us:
+            break
+        frames[100 + len(frames)] = raw
+    sched = edge_schedule(list(frames.values()), code, t0_us=1000)
+    led = Led(name='a', position=(1.0, 0.05, 0.0), yaw_deg=180.0,
+              schedule=Schedule(sched.t_us, sched.level.astype(np.float64)))  # fmt: skip
+    # The LED images at about (594, 360) on the default 1280 x 720 camera.
+    amb = Ambient(flicker_hz=100.0, flicker_depth=0.5, flicker_regions=[(534, 300, 654, 420)])
+    scene = Scene(leds=[led], ambient=amb, duration_us=duration_us, seed=11,
+                  sensor=SensorParams(background_rate_hz=1.0))  # fmt: skip
+    return scene, frames
+
+
+@pytest.mark.parametrize(('period_us', 'least'), [(100, 24), (250, 7)])
+def test_an_led_in_front_of_a_flickering_lamp_decodes(period_us: int, least: int) -> None:
+    # Before flicker-aware onsets (busy cells, chains that survive a stray, noise that never
+    # replaces an edge) these decoded 10 of 27 plays at 100 us and 0 of 10 at 250 us; now 25
+    # and 8.
+    scene, frames = _flicker_scene(period_us, 400_000)
+    sim = Simulator(scene, seed=scene.seed)
+    ev = np.concatenate(list(sim.run(scene.duration_us, 1000)))
+    dec = LinkDecoder(DecoderConfig(width=sim.width, height=sim.height, base_period_us=period_us))
+    out = dec.feed(ev) + dec.flush()
+    good = {
+        f.seq for f in out if f.sender == 7 and pack(Frame(7, f.seq, f.swing)) == frames.get(f.seq)
+    }
+    assert len(out) == len(good)  # no false frame
+    assert len(good) >= least
+    assert len(frames) == {100: 27, 250: 10}[period_us]
+    # The lamp's pixels were found out: most of its events never reach a burst.
+    c = dec.counters
+    assert c['events_not_periodic'] > 0.8 * c['on_events']
