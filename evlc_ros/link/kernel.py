@@ -904,21 +904,25 @@ def run(
         okv = (f0 & 7) - 2
         is_busy = False
         if t - (f0 >> 3) > onset_gap:
-            qy = y // TRACK_CELL
-            qx = x // TRACK_CELL
-            is_busy = max(busy[qy, qx, 1], busy[qy, qx, 2]) >= BUSY_COUNT
             onset = px[y, x, PX_ONSET]
-            anchor = px[y, x, PX_ANCHOR]
             streak = abs(okv)
-            tl = busy_tol if is_busy else tol
             u = (t - onset) / period
+            ok = u_lo <= u <= u_hi and abs(u - np.rint(u)) <= tol
+            if ok or streak >= 2 or t - onset < busy_q:
+                # Only then can the cell matter: the usual noise event needs no lookup.
+                qy = y // TRACK_CELL
+                qx = x // TRACK_CELL
+                is_busy = max(busy[qy, qx, 1], busy[qy, qx, 2]) >= BUSY_COUNT
+                if is_busy:
+                    ok = ok and abs(u - np.rint(u)) <= busy_tol
+            tl = busy_tol if is_busy else tol
             ref = onset
-            ok = u_lo <= u <= u_hi and abs(u - np.rint(u)) <= tl
-            if not ok and streak >= 2 and anchor != onset:
+            if not ok and streak >= 2:
                 # A stray onset (flicker, noise) after an established pixel's last valid one
                 # does not break its chain: the LED's next edge is a valid interval after it.
+                anchor = px[y, x, PX_ANCHOR]
                 ua = (t - anchor) / period
-                ok = u_lo <= ua <= u_hi and abs(ua - np.rint(ua)) <= tl
+                ok = u_lo <= ua <= u_hi and abs(ua - np.rint(ua)) <= tl and anchor != onset
                 ref = anchor
             if ok:
                 okv = min(streak + 1, 2)
@@ -935,7 +939,7 @@ def run(
                     busy[qy, qx, 1] += 1
                 px[y, x, PX_PREV] = onset
                 # An established chain survives a stray whose next edge can still follow.
-                okv = -streak if streak >= 2 and t - anchor <= u_hi * period else 0
+                okv = -streak if streak >= 2 and t - px[y, x, PX_ANCHOR] <= u_hi * period else 0
             px[y, x, PX_ONSET] = t
         elif okv == 1:
             qy = y // TRACK_CELL
