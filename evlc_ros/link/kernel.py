@@ -168,8 +168,8 @@ PX_LASTOK, PX_ONSET, PX_PREV, PX_ANCHOR, NPX = 0, 1, 2, 3, 4
 PREFETCH_AHEAD = 24
 # Flicker. A TRACK_CELL cell is busy while it counted BUSY_COUNT or more short intervals off
 # the period grid (pixel onsets under BUSY_WINDOW_US apart: a 100/120 Hz lamp's are) in this
-# or the previous window. In the bench's 100 Hz lamp a cell counts several hundred per window;
-# a weak LED's pixels, whose latency jitter sometimes passes the tolerance, about a hundred.
+# or the previous window. In the bench's 100 Hz lamp a cell counts 320-440 per window; an LED's
+# own pixels, whose latency jitter sometimes passes the tolerance, at most 104 (crowd@100).
 BUSY_COUNT = 128
 BUSY_WINDOW_US = 10_000.0
 # Interval tolerance in a busy cell (never above the usual one): an LED pixel's onsets jitter by
