@@ -167,9 +167,10 @@ PX_LASTOK, PX_ONSET, PX_PREV, PX_ANCHOR, NPX = 0, 1, 2, 3, 4
 # most of the kernel's time (measured: 1.4-1.6x faster on the bench streams with it).
 PREFETCH_AHEAD = 24
 # Flicker. A TRACK_CELL cell is busy while it counted BUSY_COUNT or more short intervals off
-# the period grid (pixel onsets under BUSY_WINDOW_US apart: a 100/120 Hz lamp's are) in this
-# or the previous window. In the bench's 100 Hz lamp a cell counts 320-440 per window; an LED's
-# own pixels, whose latency jitter sometimes passes the tolerance, at most 104 (crowd@100).
+# the period grid (pixel onsets under BUSY_WINDOW_US apart: a 100/120 Hz lamp's are), of pixels
+# without an established chain, in this or the previous window. In the bench's 100 Hz lamp a
+# cell counts 319-425 per window; an LED's own pixels, whose latency jitter sometimes passes the
+# tolerance, at most 99 (moving@100: pixels newly under the LED; static@100 45).
 BUSY_COUNT = 128
 BUSY_WINDOW_US = 10_000.0
 # Interval tolerance in a busy cell (never above the usual one): an LED pixel's onsets jitter by
@@ -931,7 +932,7 @@ def run(
             else:
                 # Flicker marks its cell busy: short intervals off the period grid (an LED
                 # pixel that missed an edge is still on the grid; a quiet one waking up is long).
-                if t - onset < busy_q and (u < u_lo or abs(u - np.rint(u)) > tol):
+                if streak < 2 and t - onset < busy_q and (u < u_lo or abs(u - np.rint(u)) > tol):
                     if t - busy[qy, qx, 0] > busy_q:
                         busy[qy, qx, 0] = t
                         busy[qy, qx, 2] = busy[qy, qx, 1]
