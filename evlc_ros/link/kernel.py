@@ -94,9 +94,12 @@ B_SX, B_SY, NB_F = 0, 1, 2
     T_EY1,
 ) = range(16)
 NT_I = 16
-# Track float columns: position, velocity, typical burst weight, frame sums.
-(TF_X, TF_Y, TF_VX, TF_VY, TF_W, TF_SX, TF_SY, TF_SW, TF_DEV, TF_PX, TF_PY, TF_PW) = range(12)
-NT_F = 12
+# Track float columns: position, velocity, typical burst weight, frame sums, pending edge,
+# drift (how far, in periods, its edges now lag the earliest they came).
+(TF_X, TF_Y, TF_VX, TF_VY, TF_W, TF_SX, TF_SY, TF_SW, TF_DEV, TF_PX, TF_PY, TF_PW, TF_DRIFT) = (
+    range(13)
+)
+NT_F = 13
 NO_PENDING = -(1 << 62)
 PEND_RING = 1 << 16
 FREE, SEEKING, IN_FRAME = 0, 1, 2
@@ -333,6 +336,19 @@ def _commit(
     units = int(np.rint(units_f))
     dev = abs(units_f - units)
     valid = dev <= tol and 2 <= units <= 6
+    drift = tf[k, TF_DRIFT]
+    if not valid and drift != 0.0:
+        # A dim LED's pixels answer later and later over a run of short symbols and recover
+        # after a longer gap: the interval after such a run is short by the drift gathered.
+        uc = units_f + drift
+        units_c = int(np.rint(uc))
+        if abs(uc - units_c) <= tol and 3 <= units_c <= 6:
+            units = units_c
+            dev = abs(uc - units_c)
+            valid = True
+    # The drift: how far (periods) the edges now lag the earliest they came (a CUSUM of the
+    # signed deviations, never below 0).
+    tf[k, TF_DRIFT] = max(drift + (units_f - units), 0.0) if valid else 0.0
     # Position, velocity and weight follow the edges (velocity only over short gaps).
     if dt < 8 * period:
         g = params[P_VEL_GAIN]

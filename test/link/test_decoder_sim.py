@@ -1,4 +1,4 @@
-"""An LED inside a flickering lamp, rendered by the event-camera simulator (sensor model)."""
+"""The decoder on the event-camera simulator's streams: a flickering lamp, a dim LED."""
 
 from __future__ import annotations
 
@@ -54,3 +54,36 @@ def test_an_led_in_front_of_a_flickering_lamp_decodes(period_us: int, least: int
     # The lamp's pixels were found out: most of its events never reach a burst.
     c = dec.counters
     assert c['events_not_periodic'] > 0.8 * c['on_events']
+
+
+def test_a_dim_led_whose_edges_lag_over_short_symbols_decodes() -> None:
+    # A 1 mm LED at 3 m: a few pixels respond, later and later over a run of short symbols
+    # (they do not recover between close pulses), then on time again after a longer gap, so
+    # that interval measures short by the lag gathered. The track's drift corrects it; without
+    # it 25 of these 26 plays decoded (the bench's tiny@250: 51 of 53, now 53).
+    period = 250
+    code = LineCode(period)
+    rng = np.random.default_rng(5)
+    frames, t = {}, 1000
+    while True:
+        msg = SwingMessage(
+            float(rng.integers(0, 181)), int(rng.integers(0, 8)), int(rng.integers(0, 8))
+        )
+        raw = pack(Frame(7, 100 + len(frames), msg))
+        t += frame_duration_us(raw, code)
+        if t > 1_000_000 - 4 * period:
+            break
+        frames[100 + len(frames)] = raw
+    sched = edge_schedule(list(frames.values()), code, t0_us=1000)
+    schedule = Schedule(sched.t_us, sched.level.astype(np.float64))
+    led = Led(name='a', position=(3.0, 0.2, 0.0), yaw_deg=180.0, intensity_cd=0.006,
+              diameter_m=0.001, schedule=schedule)  # fmt: skip
+    scene = Scene(leds=[led], duration_us=1_000_000, seed=11)
+    sim = Simulator(scene, seed=11)
+    ev = np.concatenate(list(sim.run(scene.duration_us, 1000)))
+    dec = LinkDecoder(DecoderConfig(width=sim.width, height=sim.height, base_period_us=period))
+    out = dec.feed(ev) + dec.flush()
+    good = {f.seq for f in out if pack(Frame(7, f.seq, f.swing)) == frames.get(f.seq)}
+    assert len(out) == len(good)
+    assert len(frames) == 26
+    assert len(good) == 26
