@@ -27,9 +27,11 @@ ROS-free. One pass over time-ordered events, no per-event Python:
    previous onset of the burst's first pixel. A burst much lighter than the track's usual ones
    is noise inside the gate and is ignored; one too soon after the last edge likewise.
 3. **Line code.** The interval since the track's last edge, in base periods, is quantized
-   (2..5 symbols, 6 SYNC, anything else resets the track); symbols pack into bytes, and the
-   frame's length is known from its first bytes (tables built from frame.py, so the layout is
-   defined once). A complete frame is emitted as a candidate with the track's centroid over the
+   (2..5 symbols, 6 SYNC, anything else resets the track); an interval off the grid that the
+   track's drift (how far its edges now lag the earliest: a dim LED's pixels answer later over
+   a run of short symbols) puts back on it counts. Symbols pack into bytes, and the frame's
+   length is known from its first bytes (tables built from frame.py, so the layout is defined
+   once). A complete frame is emitted as a candidate with the track's centroid over the
    frame; the CRC, MAC and fields are checked in Python by frame.unpack.
 
 All state lives in numpy arrays owned by :class:`KernelState`, so a stream can be fed in any
