@@ -411,6 +411,12 @@ def main(argv: list[str] | None = None) -> int:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     only = set(args.only.split(',')) if args.only else None
     cases = [c for c in CASES if only is None or c.name in only]
+    # Compile the numba kernels before anything is timed: after a change of the kernel's
+    # source, its first call would charge the compilation to the first scenario.
+    warm = next(c for c in CASES if c.name == 'static@250')
+    run_ours(warm, 0.05)
+    if not args.no_baseline:
+        run_baseline(warm, 0.05)
     rows = []
     for case in tqdm(cases, desc='scenarios'):
         d = args.paper_duration if case.period_us == PAPER_US else args.duration
