@@ -798,6 +798,12 @@ def _close_burst(
 
 
 @njit(cache=True, inline='always')
+def _cell_busy(busy: I64, qy: int, qx: int) -> bool:
+    """Whether a TRACK_CELL cell saw flicker in this or the previous window."""
+    return bool(max(busy[qy, qx, 1], busy[qy, qx, 2]) >= BUSY_COUNT)
+
+
+@njit(cache=True, inline='always')
 def _deadline(bi: I64, ring: I64, pend_t: I64, pend_ptr: I64, window: int, due: float) -> float:
     """Stream time at which the oldest open burst closes or the oldest pending edge is due."""
     d = np.inf
@@ -857,7 +863,6 @@ def run(
     u_lo = 2.0 - tol
     u_hi = 6.0 + tol
     merge_dt = window // 4
-    busy_q = BUSY_WINDOW_US
     busy_tol = min(tol, BUSY_TOL_US / period)
     height, width, _ = px.shape
     gh, gw = bcells.shape
@@ -926,14 +931,15 @@ def run(
             onset = px[y, x, PX_ONSET]
             streak = abs(okv)
             u = (t - onset) / period
-            ok = u_lo <= u <= u_hi and abs(u - np.rint(u)) <= tol
-            if ok or streak >= 2 or t - onset < busy_q:
+            dev = abs(u - np.rint(u))
+            ok = u_lo <= u <= u_hi and dev <= tol
+            short = t - onset < BUSY_WINDOW_US
+            qy = y // TRACK_CELL
+            qx = x // TRACK_CELL
+            if ok or streak >= 2 or short:
                 # Only then can the cell matter: the usual noise event needs no lookup.
-                qy = y // TRACK_CELL
-                qx = x // TRACK_CELL
-                is_busy = max(busy[qy, qx, 1], busy[qy, qx, 2]) >= BUSY_COUNT
-                if is_busy:
-                    ok = ok and abs(u - np.rint(u)) <= busy_tol
+                is_busy = _cell_busy(busy, qy, qx)
+                ok = ok and (dev <= busy_tol or not is_busy)
             tl = busy_tol if is_busy else tol
             ref = onset
             if not ok and streak >= 2:
@@ -950,8 +956,8 @@ def run(
             else:
                 # Flicker marks its cell busy: short intervals off the period grid (an LED
                 # pixel that missed an edge is still on the grid; a quiet one waking up is long).
-                if streak < 2 and t - onset < busy_q and (u < u_lo or abs(u - np.rint(u)) > tol):
-                    if t - busy[qy, qx, 0] > busy_q:
+                if streak < 2 and short and (u < u_lo or dev > tol):
+                    if t - busy[qy, qx, 0] > BUSY_WINDOW_US:
                         busy[qy, qx, 0] = t
                         busy[qy, qx, 2] = busy[qy, qx, 1]
                         busy[qy, qx, 1] = 0
@@ -961,9 +967,7 @@ def run(
                 okv = -streak if streak >= 2 and t - px[y, x, PX_ANCHOR] <= u_hi * period else 0
             px[y, x, PX_ONSET] = t
         elif okv == 1:
-            qy = y // TRACK_CELL
-            qx = x // TRACK_CELL
-            is_busy = max(busy[qy, qx, 1], busy[qy, qx, 2]) >= BUSY_COUNT
+            is_busy = _cell_busy(busy, y // TRACK_CELL, x // TRACK_CELL)
         px[y, x, PX_LASTOK] = (t << 3) | (okv + 2)
         if okv <= 0 or (okv == 1 and is_busy):
             n_not_periodic += 1
