@@ -200,7 +200,7 @@ class WorldRun:
         }
         self.env_obs, *_ = self.env.step(acts)
         # The env clips like the servo; set the reached angles exactly (float round-off).
-        self.env.angles[:] = np.clip(np.asarray(angles, np.float64), 0.0, 180.0)
+        self.env.angles[:] = _reached(angles)
         self.step += 1
 
     # -- what the sensors see ---------------------------------------------------------------
@@ -212,12 +212,7 @@ class WorldRun:
         self, phase: Phase, t_ns: int, end_ns: int, leds: tuple[LedPlay, ...] = ()
     ) -> WorldState:
         """The WorldState of a sensing request."""
-        robots, landmarks = self.bodies()
-        return WorldState(
-            episode=self.episode, step=self.step, phase=phase, t_ns=t_ns, end_ns=end_ns,
-            seed=self.config.seed + self.episode, robots=robots, landmarks=landmarks,
-            leds=leds,
-        )  # fmt: skip
+        return self._state(self.step, self.env.angles, phase, t_ns, end_ns, leds)
 
     def next_sense_state(self, t_ns: int, angles: list[float]) -> WorldState:
         """The SENSE state of the next step, as it will be once :meth:`turn` gets ``angles``.
@@ -225,11 +220,22 @@ class WorldRun:
         Real time renders the RGB frame ahead of its sense time (docs/world.md): the turn only
         rotates turntables, so the state after it is the layout with the reached angles.
         """
-        reached = np.clip(np.asarray(angles, np.float64), 0.0, 180.0)
-        robots, landmarks = from_env_layout(self.env.positions, reached)
+        return self._state(self.step + 1, _reached(angles), Phase.SENSE, t_ns, t_ns)
+
+    def _state(
+        self,
+        step: int,
+        angles: npt.ArrayLike,
+        phase: Phase,
+        t_ns: int,
+        end_ns: int,
+        leds: tuple[LedPlay, ...] = (),
+    ) -> WorldState:
+        robots, landmarks = from_env_layout(self.env.positions, angles)
         return WorldState(
-            episode=self.episode, step=self.step + 1, phase=Phase.SENSE, t_ns=t_ns, end_ns=t_ns,
+            episode=self.episode, step=step, phase=phase, t_ns=t_ns, end_ns=end_ns,
             seed=self.config.seed + self.episode, robots=robots, landmarks=landmarks,
+            leds=leds,
         )  # fmt: skip
 
     # -- truth ------------------------------------------------------------------------------
@@ -263,6 +269,11 @@ class WorldRun:
             episode=self.episode, step=self.step, angles=self.angles,
             seen=self.seen.tolist(), in_sight=self.in_sight(),
         )  # fmt: skip
+
+
+def _reached(angles: npt.ArrayLike) -> FloatArray:
+    """The angles a turntable reaches for commanded ones: 0..180 degrees, like the servo."""
+    return np.clip(np.asarray(angles, np.float64), 0.0, 180.0)
 
 
 # ------------------------------------------------------------------------ observation scores
