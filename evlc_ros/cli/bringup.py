@@ -178,7 +178,10 @@ def plan(opts: argparse.Namespace) -> list[ProcSpec]:
         pfile.write_text(yaml.safe_dump(params, sort_keys=False))
         ros = ['-r', f'__ns:={namespace(n)}', '--params-file', str(pfile)]
         if opts.isolation == 'robot':
-            argv = _node_argv('evlc_ros.nodes.container', ('--nodes', ','.join(nodes)), ros)
+            extra = ['--nodes', ','.join(nodes)]
+            if opts.backend == 'sim':  # every QoS of the world's graph is ours: no warnings due
+                extra += ['--qos-events', 'off']
+            argv = _node_argv('evlc_ros.nodes.container', extra, ros)
             specs.append(ProcSpec(f'robot{n}', argv, log_dir / f'robot{n}.log'))
             continue
         for node in nodes:

@@ -127,3 +127,35 @@ def test_image_errors() -> None:
         image_to_numpy(Image(encoding='rgb8', height=2, width=2, step=6, data=bytes(6)))
     with pytest.raises(ValueError, match='is not'):
         numpy_to_image(np.zeros((2, 2), np.uint8), 'rgb8')
+
+
+def test_container_drops_qos_event_handlers_and_messages_still_flow(rclpy_context: Any) -> None:
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from evlc_ros.nodes.container import drop_event_handlers
+
+    node = Node('drop_events', context=rclpy_context)
+    pub = node.create_publisher(String, 'drop_events_topic', 10)
+    got: list[str] = []
+    node.create_subscription(String, 'drop_events_topic', lambda m: got.append(m.data), 10)
+    before = len(list(node.waitables))
+    assert before >= 4  # rclpy's defaults: incompatible QoS and type, per entity
+    assert drop_event_handlers(node) == before
+    assert not list(node.waitables)
+    assert all(not e.event_handlers for e in (*node.publishers, *node.subscriptions))
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    deadline = time.monotonic() + 10.0
+    sent = 0
+    while len(got) < 3 and time.monotonic() < deadline:
+        pub.publish(String(data=f'm{sent}'))
+        sent += 1
+        executor.spin_once(timeout_sec=0.1)
+    assert len(got) >= 3
+    assert got == sorted(got, key=lambda d: int(d[1:]))
+    executor.remove_node(node)
+    node.destroy_node()  # destroys its entities without the handlers it no longer has
