@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import inspect
-from typing import Any
+from typing import Any, cast
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -44,6 +44,7 @@ def drop_event_handlers(node: Node) -> int:
     """
     dropped = 0
     for entity in (*node.publishers, *node.subscriptions):
+        entity = cast(Any, entity)  # rclpy types event_handlers as one handler; it is a list
         for handler in entity.event_handlers:
             node.remove_waitable(handler)
             handler.destroy()
