@@ -32,7 +32,7 @@ from evlc_ros.swing import layout as L  # noqa: N812 - read as the layout's name
 from evlc_ros.swing.env import AGENTS, SimpleSwingEnv
 from evlc_ros.swing.harness import EVAL_SEED
 from evlc_ros.swing.layout import N_LANDMARKS, N_ROBOTS, Mode
-from evlc_ros.world.state import Disc, LedPlay, Phase, WorldState, from_env_layout
+from evlc_ros.world.state import LedPlay, Phase, WorldState, from_env_layout
 
 FloatArray = npt.NDArray[np.floating[Any]]
 
@@ -204,10 +204,6 @@ class WorldRun:
         self.step += 1
 
     # -- what the sensors see ---------------------------------------------------------------
-    def bodies(self) -> tuple[tuple[Disc, ...], tuple[Disc, ...]]:
-        """Robots (numbered 1..N, with headings) and landmarks now."""
-        return from_env_layout(self.env.positions, self.env.angles)
-
     def state(
         self, phase: Phase, t_ns: int, end_ns: int, leds: tuple[LedPlay, ...] = ()
     ) -> WorldState:
@@ -273,7 +269,7 @@ class WorldRun:
 
 def _reached(angles: npt.ArrayLike) -> FloatArray:
     """The angles a turntable reaches for commanded ones: 0..180 degrees, like the servo."""
-    return np.clip(np.asarray(angles, np.float64), 0.0, 180.0)
+    return np.clip(np.asarray(angles, np.float64), L.ANGLE_MIN_DEG, L.ANGLE_MAX_DEG)
 
 
 # ------------------------------------------------------------------------ observation scores
