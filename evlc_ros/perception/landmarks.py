@@ -136,6 +136,15 @@ def _hue_mask(h: npt.NDArray[Any], lo: float, hi: float) -> npt.NDArray[np.bool_
     return (h >= lo) | (h <= hi)
 
 
+def _channel_max(rgb: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+    """Per pixel, the largest of the last axis's three channels.
+
+    Not ``.max(axis=-1)``: numpy reduces a length-3 axis element by element (2.7 ms at
+    320 x 240 against 0.16).
+    """
+    return np.maximum(np.maximum(rgb[..., 0], rgb[..., 1]), rgb[..., 2])
+
+
 class LandmarkDetector:
     """Finds the red, green and blue landmarks in RGB frames."""
 
@@ -148,9 +157,7 @@ class LandmarkDetector:
         img = rgb.astype(np.float32) * (1.0 / 255.0)
         flat = img.reshape(-1, 3)
         if self.config.white_balance:
-            # The channel-wise maximum, not .max(axis=1): numpy reduces a length-3 axis
-            # element by element (2.7 ms at 320 x 240 against 0.16).
-            mx = np.maximum(np.maximum(flat[:, 0], flat[:, 1]), flat[:, 2])
+            mx = _channel_max(flat)
             sel = (mx < 0.97) & (mx > 0.06)
             ref = flat[sel] if int(sel.sum()) > 100 else flat
             med = np.median(ref[:: max(1, ref.shape[0] // 20000)], axis=0)
@@ -158,9 +165,8 @@ class LandmarkDetector:
             if grey > 1e-3:
                 gains = np.clip(grey / np.maximum(med, 1e-3), 1 / 3, 3.0).astype(np.float32)
                 img = img * gains
-        sub = img[::4, ::4]  # subsample first: the same values, a sixteenth of the work
-        top = float(np.percentile(np.maximum(np.maximum(sub[..., 0], sub[..., 1]), sub[..., 2]),
-                                  99.0))  # fmt: skip
+        # Subsampled first: the same values, a sixteenth of the work.
+        top = float(np.percentile(_channel_max(img[::4, ::4]), 99.0))
         if top > 1e-3:
             img = img * (1.0 / top)
         return np.asarray(np.clip(img, 0.0, 1.0), np.float32)
