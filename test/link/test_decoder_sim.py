@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
@@ -11,21 +13,33 @@ from evlc_ros.events.sim.scene import Ambient, Led, Scene
 from evlc_ros.events.sim.schedule import Schedule
 from evlc_ros.link.decoder import DecoderConfig, LinkDecoder
 from evlc_ros.link.frame import Frame, pack
-from evlc_ros.link.linecode import LineCode, edge_schedule, frame_duration_us
+from evlc_ros.link.linecode import EdgeSchedule, LineCode, edge_schedule, frame_duration_us
 from evlc_ros.swing.layout import SwingMessage
 
 
-def _flicker_scene(period_us: int, duration_us: int) -> tuple[Scene, dict[int, bytes]]:
-    """One LED at 1 m in front of a 100 Hz lamp (50 % depth) filling 120 x 120 px around it."""
+def _plays(
+    period_us: int, duration_us: int, message: Callable[[int], SwingMessage]
+) -> tuple[dict[int, bytes], EdgeSchedule]:
+    """Frames of sender 7 played back to back from 1 ms, and their LED schedule.
+
+    Frame i is seq 100 + i carrying ``message(i)``; as many as end 4 periods before
+    ``duration_us``. Returns the frames by seq and the schedule.
+    """
     code = LineCode(period_us)
-    frames, t = {}, 1000
+    frames: dict[int, bytes] = {}
+    t = 1000
     while True:
-        raw = pack(Frame(7, 100 + len(frames), SwingMessage(float(len(frames)), 5, 2)))
+        raw = pack(Frame(7, 100 + len(frames), message(len(frames))))
         t += frame_duration_us(raw, code)
         if t > duration_us - 4 * period_us:
             break
         frames[100 + len(frames)] = raw
-    sched = edge_schedule(list(frames.values()), code, t0_us=1000)
+    return frames, edge_schedule(list(frames.values()), code, t0_us=1000)
+
+
+def _flicker_scene(period_us: int, duration_us: int) -> tuple[Scene, dict[int, bytes]]:
+    """One LED at 1 m in front of a 100 Hz lamp (50 % depth) filling 120 x 120 px around it."""
+    frames, sched = _plays(period_us, duration_us, lambda i: SwingMessage(float(i), 5, 2))
     led = Led(name='a', position=(1.0, 0.05, 0.0), yaw_deg=180.0,
               schedule=Schedule(sched.t_us, sched.level.astype(np.float64)))  # fmt: skip
     # The LED images at about (594, 360) on the default 1280 x 720 camera.
@@ -62,19 +76,14 @@ def test_a_dim_led_whose_edges_lag_over_short_symbols_decodes() -> None:
     # that interval measures short by the lag gathered. The track's drift corrects it; without
     # it 25 of these 26 plays decoded (the bench's tiny@250: 51 of 53, now 53).
     period = 250
-    code = LineCode(period)
     rng = np.random.default_rng(5)
-    frames, t = {}, 1000
-    while True:
-        msg = SwingMessage(
+    frames, sched = _plays(
+        period,
+        1_000_000,
+        lambda i: SwingMessage(
             float(rng.integers(0, 181)), int(rng.integers(0, 8)), int(rng.integers(0, 8))
-        )
-        raw = pack(Frame(7, 100 + len(frames), msg))
-        t += frame_duration_us(raw, code)
-        if t > 1_000_000 - 4 * period:
-            break
-        frames[100 + len(frames)] = raw
-    sched = edge_schedule(list(frames.values()), code, t0_us=1000)
+        ),
+    )
     schedule = Schedule(sched.t_us, sched.level.astype(np.float64))
     led = Led(name='a', position=(3.0, 0.2, 0.0), yaw_deg=180.0, intensity_cd=0.006,
               diameter_m=0.001, schedule=schedule)  # fmt: skip
