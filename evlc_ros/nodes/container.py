@@ -12,6 +12,12 @@ node: the same nodes, a fraction of the start-up time and memory.
 is a waitable that the executor adds to its wait set on every wake-up, which doubled the CPU a
 message cost (0.93 ms a message against 0.42 in a process of 26 subscriptions). The simulated
 world's bring-up uses it, where every QoS is this package's own; on a robot keep the warnings.
+
+``--clock shared`` (the default) gives the nodes that start with ``use_sim_time`` one ``/clock``
+subscription between them instead of one each (rclpy's TimeSource per node): under the
+simulated world's lockstep clock that was 8 of a robot's 24 wake-ups per step for each clock
+tick. Every node's clock still follows ``/clock``; a node that switches ``use_sim_time`` on only
+later keeps wall time until restarted (``--clock per-node`` keeps rclpy's behaviour).
 """
 
 from __future__ import annotations
@@ -19,11 +25,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import inspect
+from collections.abc import Sequence
 from typing import Any, cast
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.time_source import CLOCK_TOPIC, TimeSource
 
 
 def node_class(name: str) -> type[Node]:
@@ -53,6 +61,25 @@ def drop_event_handlers(node: Node) -> int:
     return dropped
 
 
+def share_clock(nodes: Sequence[Node]) -> TimeSource | None:
+    """Drive the clocks of ``nodes`` on sim time from one ``/clock`` subscription.
+
+    Each node's own TimeSource subscription is destroyed and its clock attached to a new
+    TimeSource on the first such node, which follows that node's ``use_sim_time``. Returns it,
+    or ``None`` when fewer than two use sim time.
+    """
+    sim = [n for n in nodes if n.get_clock().ros_time_is_active]
+    if len(sim) < 2:
+        return None
+    for node in sim:
+        for sub in [s for s in node.subscriptions if s.topic_name == CLOCK_TOPIC]:
+            node.destroy_subscription(sub)
+    shared = TimeSource(node=sim[0])
+    for node in sim:
+        shared.attach_clock(cast(Any, node.get_clock()))
+    return shared
+
+
 def main(args: list[str] | None = None) -> int:
     """Build the nodes of ``--nodes`` and spin them until Ctrl-C or shutdown."""
     argv = rclpy.utilities.remove_ros_args(args)
@@ -71,6 +98,12 @@ def main(args: list[str] | None = None) -> int:
         default='default',
         help="off: drop rclpy's default incompatible-QoS/-type warnings (cheaper wake-ups)",
     )
+    parser.add_argument(
+        '--clock',
+        choices=('shared', 'per-node'),
+        default='shared',
+        help='shared (default): one /clock subscription for the nodes on sim time',
+    )
     opts = parser.parse_args(argv[1:])  # argv[0] is the program
     names = [n for n in opts.nodes.split(',') if n]
     classes = [node_class(n) for n in names]
@@ -84,8 +117,11 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         for cls in classes:
-            node = cls()
-            nodes.append(node)
+            nodes.append(cls())
+        # (the subscription's callback holds the shared TimeSource: no reference needed here)
+        if opts.clock == 'shared':
+            share_clock(nodes)
+        for node in nodes:
             if opts.qos_events == 'off':
                 drop_event_handlers(node)
             executor.add_node(node)

@@ -15,7 +15,10 @@ from typing import Any
 
 import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+
+# rclpy's own wait set (what rclpy.wait_for_message uses): see Recorder.spin_once.
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -62,6 +65,7 @@ class Recorder:
         self.pending = {node.resolve_topic_name(t): t for t in topics}
         self.total = 0
         self._subs: list[Any] = []
+        self._wait_set: Any = None
 
     def discover(self) -> None:
         """Subscribe every pending topic that the graph now shows a publisher of."""
@@ -86,7 +90,35 @@ class Recorder:
                 )
             )
             del self.pending[name]
+            self._wait_set = None
             print(f'evlc-record: recording {name} ({msgtype})', file=sys.stderr, flush=True)
+
+    def spin_once(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for messages, then write every one that has arrived.
+
+        Not an rclpy executor: the recorder has only subscriptions, all with one kind of
+        callback, and an executor's wake-up (wait set rebuilt from every entity, a task per
+        message) cost most of its CPU, 0.4 ms a message with 26 topics. Here the wait set is
+        built once per set of topics and each ready topic is emptied in one go.
+        """
+        if not self._subs:
+            time.sleep(timeout_s)
+            return
+        ws = self._wait_set
+        if ws is None:
+            ws = self._wait_set = _rclpy.WaitSet(
+                len(self._subs), 0, 0, 0, 0, 0, self.node.context.handle
+            )
+        ws.clear_entities()
+        for sub in self._subs:
+            ws.add_subscription(sub.handle)
+        ws.wait(int(timeout_s * 1e9))
+        ready = set(ws.get_ready_entities('subscription'))
+        for sub in self._subs:
+            if sub.handle.pointer not in ready:
+                continue
+            while (got := sub.handle.take_message(sub.msg_type, True)) is not None:
+                sub.callback(got[0])
 
     def _writer(self, topic: str) -> Any:
         def write(data: Any) -> None:
@@ -112,15 +144,13 @@ def record(
         return 2
     rclpy.init(args=ros_args)
     node = Node('evlc_record', start_parameter_services=False)
-    ex = SingleThreadedExecutor()
-    ex.add_node(node)
     rec = Recorder(node, topics, bag)
     start = time.monotonic()
     status = 0
     try:
         while rclpy.ok():
             rec.discover()
-            ex.spin_once(timeout_sec=0.05)
+            rec.spin_once(0.05)
             if duration_s is not None and time.monotonic() - start >= duration_s:
                 break
             if max_messages is not None and rec.total >= max_messages:
@@ -132,7 +162,6 @@ def record(
         status = 2
     finally:
         bag.close()
-        ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     counts = ', '.join(f'{t}: {n}' for t, n in bag.counts.items()) or 'nothing'

@@ -159,3 +159,46 @@ def test_container_drops_qos_event_handlers_and_messages_still_flow(rclpy_contex
     assert got == sorted(got, key=lambda d: int(d[1:]))
     executor.remove_node(node)
     node.destroy_node()  # destroys its entities without the handlers it no longer has
+
+
+def test_container_shares_one_clock_subscription_between_its_sim_time_nodes(
+    rclpy_context: Any,
+) -> None:
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+
+    from evlc_ros.nodes.container import share_clock
+
+    sim = [Parameter('use_sim_time', value=True)]
+    nodes = [Node(f'clock_{k}', context=rclpy_context, parameter_overrides=sim) for k in range(3)]
+    wall = Node('clock_wall', context=rclpy_context)  # on wall time: left alone
+
+    def clock_subs() -> int:
+        return sum(s.topic_name == '/clock' for n in (*nodes, wall) for s in n.subscriptions)
+
+    assert clock_subs() == 3
+    assert share_clock(nodes) is not None
+    assert clock_subs() == 1
+    assert share_clock(nodes[:1]) is None  # one node: nothing to share
+    source = Node('clock_source', context=rclpy_context)
+    pub = source.create_publisher(Clock, '/clock', 10)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    for n in (*nodes, wall, source):
+        executor.add_node(n)
+    deadline = time.monotonic() + 10.0
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = 1234, 5678
+    while time.monotonic() < deadline:
+        pub.publish(msg)
+        executor.spin_once(timeout_sec=0.05)
+        if all(n.get_clock().now().nanoseconds == 1234_000_005_678 for n in nodes):
+            break
+    assert [n.get_clock().now().nanoseconds for n in nodes] == [1234_000_005_678] * 3
+    assert wall.get_clock().now().nanoseconds > 1234_000_005_678 * 1000  # still wall time
+    for n in (*nodes, wall, source):
+        executor.remove_node(n)
+        n.destroy_node()
