@@ -23,9 +23,10 @@ event_publisher:
   ros__parameters:
     backend: sim
     sim_robot: '{robot}'
-    # Packets of 20 ms: three per window instead of fifteen (each costs ~1 ms at both ends);
-    # a lockstep run's records are the same as with 10 ms
-    event_message_time_threshold: 0.02
+    # Packets of 40 ms: in lockstep a window (29.6 ms at p = 100 us) is one packet and its time
+    # mark, not fifteen (each costs ~1 ms at both ends); the records are the same as with 10 or
+    # 20 ms. Real time simulates 5 ms slices, which caps a packet at a slice anyway.
+    event_message_time_threshold: 0.04
     frame_id: 'robot{robot}/event_camera'
 decoder:
   ros__parameters:

@@ -136,15 +136,20 @@ class M5StickLink:
                 self.stats['retries'] += 1
             deadline = self._clock() + self.ack_timeout_s
             while self._port is not None and self._clock() < deadline:
-                for reply in self._read_messages():
-                    if reply.verb == proto.ACK and reply.args[:1] == (str(msg.seq),):
+                replies = self._read_messages()
+                for k, reply in enumerate(replies):
+                    ours = reply.args[:1] == (str(msg.seq),)
+                    if not (ours and reply.verb in (proto.ACK, proto.NAK)):
+                        self._handle(reply)
+                        continue
+                    for later in replies[k + 1 :]:  # the same read's rest is not dropped
+                        self._handle(later)
+                    if reply.verb == proto.ACK:
                         self.stats['acked'] += 1
                         return True
-                    if reply.verb == proto.NAK and reply.args[:1] == (str(msg.seq),):
-                        self.stats['naks'] += 1
-                        self.last_error = f'device refused {verb}: {",".join(reply.args[1:])}'
-                        return False
-                    self._handle(reply)
+                    self.stats['naks'] += 1
+                    self.last_error = f'device refused {verb}: {",".join(reply.args[1:])}'
+                    return False
                 if self._port is not None and not self._port.in_waiting:
                     time.sleep(0.001)  # the device's reply is a serial round trip away
         self.stats['failed'] += 1

@@ -52,6 +52,8 @@ class SimM5Stick:
         heartbeat_timeout_s: LEDs off after this long without a valid message.
         banner: print the boot banner at power-up.
         clock: monotonic clock.
+        on_play: called from the device's thread whenever what the LEDs play changes (a frame,
+            OFF, the heartbeat watchdog), so a waiter need not poll ``playing``.
     """
 
     def __init__(
@@ -61,9 +63,11 @@ class SimM5Stick:
         heartbeat_timeout_s: float = proto.HEARTBEAT_TIMEOUT_S,
         banner: bool = True,
         clock: Callable[[], float] = time.monotonic,
+        on_play: Callable[[], None] | None = None,
     ) -> None:
         self.path = Path(path)
         self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.on_play = on_play
         self.banner = banner
         self._clock = clock
         self._lock = threading.Lock()
@@ -136,10 +140,18 @@ class SimM5Stick:
             self._watchdog()
             return self._playing
 
-    def _watchdog(self) -> None:
+    def _watchdog(self) -> bool:
+        """Lock held: dark the LEDs if the host went silent; whether it did so now."""
         if self._playing is not None and self._clock() - self._last_rx > self.heartbeat_timeout_s:
             self._playing = None
             self.stats['heartbeat_timeouts'] += 1
+            return True
+        return False
+
+    def _played(self) -> None:
+        """What the LEDs play changed: tell ``on_play`` (called without the lock held)."""
+        if self.on_play is not None:
+            self.on_play()
 
     # -- the firmware loop ------------------------------------------------------------------
     def _run(self) -> None:
@@ -161,7 +173,9 @@ class SimM5Stick:
                 buf = b''
                 self.stats['overlong'] += 1
             with self._lock:
-                self._watchdog()
+                darkened = self._watchdog()
+            if darkened:
+                self._played()
 
     def _reply(self, msg: proto.Message) -> None:
         with self._lock:
@@ -191,9 +205,11 @@ class SimM5Stick:
             with self._lock:
                 self._playing = Playing(frame, period, pulse, self._clock())
             self.stats['frames'] += 1
+            self._played()
         elif msg.verb == proto.OFF:
             with self._lock:
                 self._playing = None
+            self._played()
         elif msg.verb == proto.HELLO:
             playing = self._playing is not None
             self._reply(proto.Message(0, proto.STATE, (str(proto.PROTO_VERSION),

@@ -301,16 +301,21 @@ class ServoLink:
                 self.stats['retries'] += 1
             deadline = self._clock() + self.ack_timeout_s
             while self._port is not None and self._clock() < deadline:
-                for reply in self._read_messages():
+                replies = self._read_messages()
+                for k, reply in enumerate(replies):
                     if reply.seq != msg.seq or reply.verb == proto.DONE:
                         self._handle(reply)
-                    elif reply.verb == proto.NAK:
+                        continue
+                    # What came in the same read after the reply is the device's too: a
+                    # MOVE's DONE can follow its ACK at once (a short move, the lockstep world).
+                    for later in replies[k + 1 :]:
+                        self._handle(later)
+                    if reply.verb == proto.NAK:
                         self.stats['naks'] += 1
                         self.last_error = f'device refused {verb}: {",".join(reply.args)}'
                         return None
-                    else:
-                        self.stats['replies'] += 1
-                        return reply
+                    self.stats['replies'] += 1
+                    return reply
                 if self._port is not None and not self._port.in_waiting:
                     time.sleep(0.0005)  # the reply is a serial round trip away
         if self._port is not None:

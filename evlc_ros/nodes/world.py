@@ -60,6 +60,8 @@ RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)  # fmt: skip
+#: A lockstep barrier re-checks its robots this often even when nothing woke it.
+BARRIER_POLL_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -158,6 +160,7 @@ class WorldNode(Node):
         self._run = WorldRun(self._cfg)
         self._robots = list(range(1, cfg.n_robots + 1))
         self._lock = threading.Condition()
+        self._changes = 0  # under _lock: bumped by everything a barrier waits for
         self._sim_ns = self._cfg.start_ns
         self._clock_ns = -1  # the last /clock published
         self._stop = threading.Event()
@@ -187,13 +190,13 @@ class WorldNode(Node):
         root = Path(cfg.device_dir)
         self.sticks = {
             n: SimM5Stick(root / f'robot{n}' / 'm5stick',
-                          heartbeat_timeout_s=cfg.m5stick_heartbeat_timeout_s)
+                          heartbeat_timeout_s=cfg.m5stick_heartbeat_timeout_s, on_play=self._poke)
             for n in self._robots
         }  # fmt: skip
         self.servos = {
             n: SimServo(root / f'robot{n}' / 'servo', speed_dps=cfg.servo_speed_dps,
                         max_speed_dps=cfg.servo_speed_dps, clock=self._device_clock,
-                        auto_poll=not cfg.lockstep)
+                        auto_poll=not cfg.lockstep, on_move=self._poke)
             for n in self._robots
         }  # fmt: skip
         for dev in (*self.sticks.values(), *self.servos.values()):
@@ -213,6 +216,7 @@ class WorldNode(Node):
                 count, _ = self._commands[n]
                 self._commands[n] = (count + 1, float(msg.data))
                 self._cmd_t[n] = [*self._cmd_t[n][-7:], time.time_ns()]
+                self._changes += 1
                 self._lock.notify_all()
 
         return on
@@ -222,9 +226,16 @@ class WorldNode(Node):
             with self._lock:
                 self._obs[n] = msg
                 self._obs_t[n] = time.time_ns()
+                self._changes += 1
                 self._lock.notify_all()
 
         return on
+
+    def _poke(self, *_: object) -> None:
+        """A device's state changed (an M5Stick's frame, a servo's MOVE): wake the barrier."""
+        with self._lock:
+            self._changes += 1
+            self._lock.notify_all()
 
     # -- time -------------------------------------------------------------------------------
     def _device_clock(self) -> float:
@@ -266,6 +277,8 @@ class WorldNode(Node):
         t0 = time.monotonic()
         deadline = t0 + self._cfg.barrier_timeout_s
         while not self._stop.is_set():
+            with self._lock:
+                seen = self._changes
             missing = [n for n in self._robots if not ready(n)]
             if not missing:
                 record.phase_ms[phase] = round((time.monotonic() - t0) * 1e3, 2)
@@ -280,7 +293,10 @@ class WorldNode(Node):
                 record.stalls.append(text)
                 return
             with self._lock:
-                self._lock.wait(min(left, 0.001))
+                # Woken by every change (callbacks, the devices' threads); the timeout is
+                # only a safety net (it was a 1 ms poll: a tenth of this process's CPU).
+                if self._changes == seen:
+                    self._lock.wait(min(left, BARRIER_POLL_S))
 
     def _wait_for_robots(self) -> None:
         """Before the first step: every robot's nodes are up and matched."""
@@ -585,14 +601,20 @@ class WorldNode(Node):
 def main(args: list[str] | None = None) -> int:
     """``ros2 run evlc_ros world``: runs the configured episodes, then exits."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    from evlc_ros.nodes.container import drop_event_handlers
 
     rclpy.init(args=args)
     node: WorldNode | None = None
     code = 0
     try:
         node = WorldNode()
-        executor = MultiThreadedExecutor(num_threads=2)
+        # The steps run in the node's own thread; the executor only takes the robots' quick
+        # messages. One thread and no QoS event handlers (every QoS here is the package's
+        # own): a multi-threaded executor's wake-ups were half of this process's CPU.
+        drop_event_handlers(node)
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok() and not (node.done.is_set() and node._params.config.exit_when_done):
             executor.spin_once(timeout_sec=0.1)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -73,6 +74,31 @@ def test_frames_reach_the_leds_over_a_real_pty(stick: SimM5Stick) -> None:
     assert link.leds_off()
     assert stick.playing is None
     link.close()
+
+
+class _StateWithTheAck(SimM5Stick):
+    """A stick that sends a STATE report in the same write as each ACK (one read on the host)."""
+
+    def _reply(self, msg: proto.Message) -> None:
+        if msg.verb != proto.ACK:
+            super()._reply(msg)
+            return
+        state = proto.Message(0, proto.STATE, (str(proto.PROTO_VERSION), '1', '7'))
+        with self._lock:
+            os.write(self._master, msg.encode() + state.encode())
+
+
+def test_a_report_in_the_same_read_as_an_ack_is_not_dropped(tmp_path: Path) -> None:
+    stick = _StateWithTheAck(tmp_path / 'ttyM5')
+    stick.plug()
+    link = M5StickLink(str(stick.path))
+    try:
+        assert link.transmit(FRAME, 100, 100)
+        assert link.stats['states'] == 1
+        assert link.device_state == (str(proto.PROTO_VERSION), '1', '7')
+    finally:
+        link.close()
+        stick.unplug()
 
 
 def test_dtr_and_rts_are_held_low_when_opening() -> None:

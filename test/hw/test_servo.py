@@ -197,6 +197,49 @@ def test_move_pos_and_done_once_on_the_world_clock(tmp_path: Path, clock: FakeCl
         sim.unplug()
 
 
+class _DoneWithTheAck(SimServo):
+    """A device that answers a MOVE with its ACK and, in the same write, its DONE.
+
+    What the lockstep world does whenever the host reads late: the world's barrier sees the
+    MOVE, advances its clock past the turn and polls the servo before the ACK is read.
+    """
+
+    def __init__(self, path: Path, clock: FakeClock) -> None:
+        super().__init__(path, clock=clock, auto_poll=False)
+        self._fake_clock = clock
+
+    def _line(self, line: bytes) -> None:
+        held: list[bytes] = []
+        write = self._write
+        self._write = held.append  # type: ignore[method-assign]
+        try:
+            super()._line(line)
+            self._fake_clock.t += 1.0  # past any turn
+            self.poll()
+        finally:
+            self._write = write  # type: ignore[method-assign]
+        if held:
+            with self._lock:
+                write(b''.join(held))
+
+
+def test_a_done_in_the_same_read_as_its_ack_settles_the_move(
+    tmp_path: Path, clock: FakeClock
+) -> None:
+    sim = _DoneWithTheAck(tmp_path / 'ttyS', clock)
+    sim.plug()
+    link = ServoLink(str(sim.path), ack_timeout_s=0.2)
+    try:
+        for target in (120.0, 60.0):
+            assert link.move(target)
+            assert link.poll() == target  # the DONE that came with the ACK, not lost
+        assert link.stats['dones'] == 2
+        assert link.stats['settled_by_query'] == 0
+    finally:
+        link.close()
+        sim.unplug()
+
+
 def test_a_superseded_move_sends_no_done(
     link: ServoLink, servo: SimServo, clock: FakeClock
 ) -> None:
