@@ -162,3 +162,25 @@ def test_host_silence_turns_the_leds_off(stick: SimM5Stick) -> None:
     assert time.monotonic() - t_silent < 0.3 + 0.2
     assert stick.stats['heartbeat_timeouts'] == 1
     link.close()
+
+
+def test_on_play_tells_of_every_change_of_what_the_leds_play(tmp_path: Path) -> None:
+    # The lockstep world's barrier sleeps until this fires, instead of polling the stick.
+    calls: list[object] = []
+    stick = SimM5Stick(tmp_path / 'ttyM5', heartbeat_timeout_s=0.3,
+                       on_play=lambda: calls.append(stick.playing))  # fmt: skip
+    stick.plug()
+    link = M5StickLink(str(stick.path))
+    try:
+        assert link.transmit(FRAME, 100, 100)
+        assert len(calls) == 1
+        assert calls[0] is not None
+        assert link.leds_off()
+        assert calls[1:] == [None]
+        assert link.transmit(FRAME, 100, 100)
+        _until(lambda: len(calls) == 4, 2.0, 'the watchdog to tell')  # silence: dark
+        assert calls[3] is None
+        assert stick.stats['heartbeat_timeouts'] == 1
+    finally:
+        link.close()
+        stick.unplug()
