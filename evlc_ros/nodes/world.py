@@ -48,6 +48,7 @@ from evlc_ros.swing.harness import EVAL_SEED
 from evlc_ros.swing.layout import LAYOUT_VERSION, Mode, SwingMessage
 from evlc_ros.world.state import LedPlay, Phase, WorldState
 from evlc_ros.world.world import (
+    PlayStarts,
     StepRecord,
     WorldConfig,
     WorldRun,
@@ -174,7 +175,7 @@ class WorldNode(Node):
         self._stats = {'steps': 0, 'episodes': 0, 'stalls': 0, 'late_steps': 0,
                        'sense_ahead': 0, 'sense_at_sense': 0,
                        'sense_mispredicted': 0}  # fmt: skip
-        self._since: dict[int, tuple[bytes, int]] = {}  # robot -> (frame, start) on its LEDs
+        self._starts = PlayStarts(self._cfg.lockstep)
         self._step_pub = self.create_publisher(Step, '/step', RELIABLE)
         # Deep: real time sends a window in slices; none may be dropped unread.
         deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
@@ -493,24 +494,12 @@ class WorldNode(Node):
         return playing.frame if playing is not None else b''
 
     def _plays(self, t0_ns: int) -> tuple[LedPlay, ...]:
-        """What every stick plays from when.
-
-        Lockstep: a frame that arrived while the world waited for it starts at ``t0_ns``, the
-        sim time of that wait; one already playing keeps its start. Real time: its arrival.
-        """
+        """What every stick plays from when (``PlayStarts``: lockstep and real time)."""
         out = []
-        mono, wall = time.monotonic(), time.time_ns()
         for n, stick in self.sticks.items():
             p = stick.playing
-            if p is None:
-                continue
-            if not self._cfg.lockstep:
-                since = wall - round((mono - p.since) * 1e9)
-            else:
-                known = self._since.get(n)
-                since = known[1] if known is not None and known[0] == p.frame else t0_ns
-            self._since[n] = (p.frame, since)
-            out.append(LedPlay(n, since, p.period_us, p.pulse_us, p.frame))
+            if p is not None:
+                out.append(self._starts.play(n, p.frame, p.period_us, p.pulse_us, p.since, t0_ns))
         return tuple(out)
 
     def _window(self, t0: int, t1: int) -> None:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -265,6 +266,43 @@ class WorldRun:
             episode=self.episode, step=self.step, angles=self.angles,
             seen=self.seen.tolist(), in_sight=self.in_sight(),
         )  # fmt: skip
+
+
+class PlayStarts:
+    """When each robot's current LED frame started, in world time: the ``LedPlay`` it plays.
+
+    Lockstep: a frame that arrived while the world waited for it starts at that wait's sim
+    time (``t0_ns``); one already playing keeps its start. Real time: its arrival, taken on
+    the M5Stick's monotonic clock (seconds) and mapped to wall time with one offset, fixed at
+    construction. (Sampling both clocks afresh for every slice of a window moved a play's
+    start by a few hundred ns from slice to slice; the camera took each move across a
+    microsecond for a new frame and restarted it at its next rising edge, so at p = 4 ms, a
+    second a play, most frames were cut before their end.)
+
+    Args:
+        lockstep: the world's mode.
+        mono_to_wall_ns: wall time minus monotonic time, ns (default: sampled now).
+    """
+
+    def __init__(self, lockstep: bool, mono_to_wall_ns: int | None = None) -> None:
+        self.lockstep = lockstep
+        if mono_to_wall_ns is None:
+            mono_to_wall_ns = time.time_ns() - time.monotonic_ns()
+        self.mono_to_wall_ns = mono_to_wall_ns
+        self._since: dict[int, tuple[bytes, int]] = {}  # robot -> (frame, start) in lockstep
+
+    def play(
+        self, robot: int, frame: bytes, period_us: int, pulse_us: int, arrived_s: float,
+        t0_ns: int,
+    ) -> LedPlay:  # fmt: skip
+        """The play of ``frame``, which reached the robot's stick at monotonic ``arrived_s``."""
+        if self.lockstep:
+            known = self._since.get(robot)
+            since = known[1] if known is not None and known[0] == frame else t0_ns
+            self._since[robot] = (frame, since)
+        else:
+            since = round(arrived_s * 1e9) + self.mono_to_wall_ns
+        return LedPlay(robot, since, period_us, pulse_us, frame)
 
 
 def _reached(angles: npt.ArrayLike) -> FloatArray:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from evlc_ros.loop.step import StepTiming
-from evlc_ros.world.state import Phase, time_mark_due
+from evlc_ros.world.state import LedPlay, Phase, time_mark_due
 from evlc_ros.world.world import WorldConfig, WorldRun
 
 MS = 1_000_000
@@ -67,3 +67,23 @@ def test_time_marks_only_at_window_ends_of_a_step_seen() -> None:
     # Lockstep's whole windows, and a slice before its /step came, are marked.
     assert time_mark_due(ph.sense + 16 * MS, [])
     assert time_mark_due(int(np.int64(ph.exchange_end) + 5 * MS), windows)
+
+
+def test_a_play_keeps_its_start_in_both_modes() -> None:
+    from evlc_ros.world.world import PlayStarts
+
+    frame, other = b'\x21\x01\x02', b'\x21\x01\x03'
+    real = PlayStarts(lockstep=False, mono_to_wall_ns=1_700_000_000 * 10**9)
+    # Real time: the arrival on the stick's monotonic clock, the same for every slice asked.
+    starts = {real.play(1, frame, 4000, 4000, 12.345678901, t0).since_ns
+              for t0 in range(0, 50 * MS, MS)}  # fmt: skip
+    assert starts == {1_700_000_000 * 10**9 + 12_345_678_901}
+    assert real.play(1, other, 4000, 4000, 13.0, 0).since_ns == 1_700_000_013 * 10**9
+    default = PlayStarts(lockstep=False)  # the offset sampled once, not per call
+    assert len({default.play(2, frame, 100, 100, 5.0, 0).since_ns for _ in range(50)}) == 1
+    # Lockstep: the sim time of the wait in which the frame arrived, kept while it plays.
+    lock = PlayStarts(lockstep=True)
+    assert lock.play(1, frame, 100, 100, 99.0, 5 * MS).since_ns == 5 * MS
+    assert lock.play(1, frame, 100, 100, 99.0, 9 * MS).since_ns == 5 * MS
+    assert lock.play(1, other, 100, 100, 99.0, 9 * MS).since_ns == 9 * MS
+    assert lock.play(3, frame, 100, 100, 99.0, 9 * MS) == LedPlay(3, 9 * MS, 100, 100, frame)
