@@ -53,6 +53,7 @@ from evlc_ros.world.world import (
     WorldConfig,
     WorldRun,
     compare_observations,
+    decision_times,
     score_links,
 )
 
@@ -406,15 +407,9 @@ class WorldNode(Node):
         last command of the step came; a robot without both before the next step is a stall,
         and the step's wall time is then the time the world waited (a lower bound).
         """
-        # A robot's command for this step is the first to arrive after the exchange window
-        # began (its observation needs that window); not "after its observation arrived": the
-        # two come on different topics, and one wake-up of this executor may well take the
-        # command first (that counted decided robots as stalls).
         with self._lock:
             obs_t = {n: t for n, t in self._obs_t.items() if self._obs_step(n) == record.step}
-            cmd_t = {n: next((t for t in self._cmd_t[n] if t >= ph.identify_end), None)
-                     for n in obs_t}  # fmt: skip
-        decided = {n: t for n, t in cmd_t.items() if t is not None}
+            decided = decision_times(obs_t, self._cmd_t, ph)
         if obs_t:
             record.phase_ms['observation'] = round((max(obs_t.values()) - ph.start) / 1e6, 2)
         late = [n for n in self._robots if n not in decided]

@@ -22,13 +22,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from evlc_ros.loop.step import StepTiming, robot_number
+from evlc_ros.loop.step import Phases, StepTiming, robot_number
 from evlc_ros.swing import layout as L  # noqa: N812 - read as the layout's namespace
 from evlc_ros.swing.env import AGENTS, SimpleSwingEnv
 from evlc_ros.swing.harness import EVAL_SEED
@@ -303,6 +304,26 @@ class PlayStarts:
         else:
             since = round(arrived_s * 1e9) + self.mono_to_wall_ns
         return LedPlay(robot, since, period_us, pulse_us, frame)
+
+
+def decision_times(
+    observed: Mapping[int, int], commands: Mapping[int, Sequence[int]], phases: Phases
+) -> dict[int, int]:
+    """Real time: when each robot that sent this step's observation decided (its command came).
+
+    ``observed``: robot -> arrival (ns) of its observation of the step; ``commands``: robot ->
+    arrivals of its latest commands, oldest first. A robot's command for the step is the first
+    to arrive after the exchange window began, which its observation needs; not "after its
+    observation arrived": the two come on different topics, and one wake-up of the world's
+    executor may take the command first (that counted robots that had decided as stalls).
+    Robots without such a command are left out.
+    """
+    out = {}
+    for n in observed:
+        t = next((t for t in commands.get(n, ()) if t >= phases.identify_end), None)
+        if t is not None:
+            out[n] = t
+    return out
 
 
 def _reached(angles: npt.ArrayLike) -> FloatArray:

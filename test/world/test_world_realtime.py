@@ -87,3 +87,23 @@ def test_a_play_keeps_its_start_in_both_modes() -> None:
     assert lock.play(1, frame, 100, 100, 99.0, 9 * MS).since_ns == 5 * MS
     assert lock.play(1, other, 100, 100, 99.0, 9 * MS).since_ns == 9 * MS
     assert lock.play(3, frame, 100, 100, 99.0, 9 * MS) == LedPlay(3, 9 * MS, 100, 100, frame)
+
+
+def test_a_decision_is_the_first_command_after_the_exchange_window_began() -> None:
+    from evlc_ros.world.world import decision_times
+
+    ph = StepTiming().phases(0)
+    observed = {1: ph.exchange_end + 12 * MS, 2: ph.exchange_end + 13 * MS, 3: ph.exchange_end}
+    commands = {
+        # taken by the world before its observation (the same executor wake-up): decided
+        1: [ph.exchange_end + 11 * MS],
+        # last step's command, then this one
+        2: [ph.start - 5 * MS, ph.exchange_end + 14 * MS],
+        # only last step's: not decided
+        3: [ph.start - 5 * MS],
+    }
+    assert decision_times(observed, commands, ph) == {
+        1: ph.exchange_end + 11 * MS, 2: ph.exchange_end + 14 * MS,
+    }  # fmt: skip
+    # A robot without this step's observation is not asked about.
+    assert decision_times({}, commands, ph) == {}
