@@ -16,6 +16,8 @@ U64 = np.uint64
 _TWO_PI = 2.0 * math.pi
 #: exp(-k / 64) for k = 0..1024: with a quartic for the remainder, exp(-u) on [0, 16) to 1e-11.
 _EXP_TAB = np.exp(-np.arange(1025) / 64.0)
+#: (input, segment length) set-ups a pixel keeps in simulate_pixels.
+SETUP_CACHE = 12
 
 
 # ------------------------------------------------------------------------------ random numbers
@@ -198,10 +200,11 @@ def simulate_pixels(
     n = 0
     dropped = 0
     n_seg = seg_t.size - 1
-    # Set-up cache of the last two segments: e_c, length, lin, tau1, sig, h, a1, a2, c12, s1,
-    # tau1 / (tau1 - tau2), 1 / tau1.
-    c0 = np.empty(12, np.float64)
-    c1 = np.empty(12, np.float64)
+    # Set-up cache of a pixel's segments, per (input, length): e_c, length, lin, tau1, sig, h,
+    # a1, a2, c12, s1, tau1 / (tau1 - tau2), 1 / tau1. An LED pixel sees a few pairs over and
+    # over (the pulse, and the gaps of one to five periods between pulses): with only the last
+    # two kept, most gaps missed and paid the logarithm, roots and exponentials again.
+    cache = np.empty((SETUP_CACHE, 12), np.float64)
     i = start
     while i < pix.size:
         if cap - n < reserve:
@@ -220,18 +223,20 @@ def simulate_pixels(
         b = bg[i]
         m = flick_m[i]
         t = seg_t[0]
-        c0[0] = -1.0
-        c1[0] = -1.0
+        n_cached = 0
+        victim = 0
         for k in range(n_seg):
             tk1 = seg_t[k + 1]
             el = led_in[k, i]
             e_c = b + el + dark
             seg_len = tk1 - t
-            # An LED toggles between two levels: reuse the set-up of the last two segments.
-            if e_c == c0[0] and seg_len == c0[1]:
-                lin, tau1, sig, h_std, a1s, a2s, c12s, s1s, k12s, inv1s = c0[2:12]
-            elif e_c == c1[0] and seg_len == c1[1]:
-                lin, tau1, sig, h_std, a1s, a2s, c12s, s1s, k12s, inv1s = c1[2:12]
+            hit = -1
+            for c in range(n_cached):
+                if cache[c, 0] == e_c and cache[c, 1] == seg_len:
+                    hit = c
+                    break
+            if hit >= 0:
+                lin, tau1, sig, h_std, a1s, a2s, c12s, s1s, k12s, inv1s = cache[hit, 2:12]
             else:
                 lin = math.log(e_c)
                 tau1 = 1e6 / (_TWO_PI * k_bw * e_c)
@@ -252,19 +257,24 @@ def simulate_pixels(
                 t1k = tau1 if abs(tau1 - tau2) >= 1e-6 * tau2 else tau2 * (1.0 + 1e-6)
                 k12s = t1k / (t1k - tau2)
                 inv1s = 1.0 / t1k
-                c1[:] = c0
-                c0[0] = e_c
-                c0[1] = seg_len
-                c0[2] = lin
-                c0[3] = tau1
-                c0[4] = sig
-                c0[5] = h_std
-                c0[6] = a1s
-                c0[7] = a2s
-                c0[8] = c12s
-                c0[9] = s1s
-                c0[10] = k12s
-                c0[11] = inv1s
+                # Round robin once full (the pixel's pairs fit: a full cache is rare).
+                c = n_cached if n_cached < SETUP_CACHE else victim
+                if n_cached < SETUP_CACHE:
+                    n_cached += 1
+                else:
+                    victim = (victim + 1) % SETUP_CACHE
+                cache[c, 0] = e_c
+                cache[c, 1] = seg_len
+                cache[c, 2] = lin
+                cache[c, 3] = tau1
+                cache[c, 4] = sig
+                cache[c, 5] = h_std
+                cache[c, 6] = a1s
+                cache[c, 7] = a2s
+                cache[c, 8] = c12s
+                cache[c, 9] = s1s
+                cache[c, 10] = k12s
+                cache[c, 11] = inv1s
             while t < tk1:
                 if m == 0.0 and settled:
                     if abs(d1 - lin) < eps and abs(d2 - lin) < eps:
