@@ -223,15 +223,14 @@ def simulate_pixels(
         b = bg[i]
         m = flick_m[i]
         t = seg_t[0]
-        n_cached = 0
-        victim = 0
+        stored = 0  # set-ups stored for this pixel; slot stored % SETUP_CACHE is next
         for k in range(n_seg):
             tk1 = seg_t[k + 1]
             el = led_in[k, i]
             e_c = b + el + dark
             seg_len = tk1 - t
             hit = -1
-            for c in range(n_cached):
+            for c in range(min(stored, SETUP_CACHE)):
                 if cache[c, 0] == e_c and cache[c, 1] == seg_len:
                     hit = c
                     break
@@ -258,11 +257,8 @@ def simulate_pixels(
                 k12s = t1k / (t1k - tau2)
                 inv1s = 1.0 / t1k
                 # Round robin once full (the pixel's pairs fit: a full cache is rare).
-                c = n_cached if n_cached < SETUP_CACHE else victim
-                if n_cached < SETUP_CACHE:
-                    n_cached += 1
-                else:
-                    victim = (victim + 1) % SETUP_CACHE
+                c = stored % SETUP_CACHE
+                stored += 1
                 cache[c, 0] = e_c
                 cache[c, 1] = seg_len
                 cache[c, 2] = lin
