@@ -33,6 +33,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.time_source import CLOCK_TOPIC, TimeSource
 
+from evlc_ros.ros.node import drop_event_handlers
+
 
 def node_class(name: str) -> type[Node]:
     """The Node subclass that ``evlc_ros.nodes.<name>`` defines."""
@@ -42,23 +44,6 @@ def node_class(name: str) -> type[Node]:
     if len(found) != 1:
         raise ValueError(f'evlc_ros.nodes.{name} defines {len(found)} node classes, not one')
     return found[0]
-
-
-def drop_event_handlers(node: Node) -> int:
-    """Remove the QoS event handlers of ``node``'s publishers and subscriptions; return how many.
-
-    None of this package's nodes asks for QoS events of its own, so these are rclpy's defaults.
-    Entities created later (use_sim_time switched on, say) keep theirs.
-    """
-    dropped = 0
-    for entity in (*node.publishers, *node.subscriptions):
-        entity = cast(Any, entity)  # rclpy types event_handlers as one handler; it is a list
-        for handler in entity.event_handlers:
-            node.remove_waitable(handler)
-            handler.destroy()
-            dropped += 1
-        entity.event_handlers = []
-    return dropped
 
 
 def share_clock(nodes: Sequence[Node]) -> TimeSource | None:

@@ -592,7 +592,7 @@ def main(args: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    from evlc_ros.nodes.container import drop_event_handlers
+    from evlc_ros.ros.node import drop_event_handlers
 
     rclpy.init(args=args)
     node: WorldNode | None = None

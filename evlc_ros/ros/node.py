@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
@@ -55,3 +55,20 @@ def spin_until(condition: Callable[[], bool], executor: Any, timeout_s: float, w
         if time.monotonic() > deadline:
             raise TimeoutError(f'timed out after {timeout_s:.0f} s waiting for {what}')
         executor.spin_once(timeout_sec=0.02)
+
+
+def drop_event_handlers(node: Node) -> int:
+    """Remove the QoS event handlers of ``node``'s publishers and subscriptions; return how many.
+
+    None of this package's nodes asks for QoS events of its own, so these are rclpy's defaults.
+    Entities created later (use_sim_time switched on, say) keep theirs.
+    """
+    dropped = 0
+    for entity in (*node.publishers, *node.subscriptions):
+        entity = cast(Any, entity)  # rclpy types event_handlers as one handler; it is a list
+        for handler in entity.event_handlers:
+            node.remove_waitable(handler)
+            handler.destroy()
+            dropped += 1
+        entity.event_handlers = []
+    return dropped

@@ -99,7 +99,8 @@ class Recorder:
         Not an rclpy executor: the recorder has only subscriptions, all with one kind of
         callback, and an executor's wake-up (wait set rebuilt from every entity, a task per
         message) cost most of its CPU, 0.4 ms a message with 26 topics. Here the wait set is
-        built once per set of topics and each ready topic is emptied in one go.
+        made once per set of topics (its entries are refilled before each wait: the wait
+        clears those not ready) and each ready topic is emptied in one go.
         """
         if not self._subs:
             time.sleep(timeout_s)

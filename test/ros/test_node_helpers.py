@@ -136,7 +136,7 @@ def test_container_drops_qos_event_handlers_and_messages_still_flow(rclpy_contex
     from rclpy.node import Node
     from std_msgs.msg import String
 
-    from evlc_ros.nodes.container import drop_event_handlers
+    from evlc_ros.ros.node import drop_event_handlers
 
     node = Node('drop_events', context=rclpy_context)
     pub = node.create_publisher(String, 'drop_events_topic', 10)
