@@ -252,8 +252,9 @@ class LinkDecoder:
         start = 0
         s = self._state
         while True:
+            rest = ev[start:]
             used, n_out = kernel.run(
-                ev[start:], t_end, s.pixels, s.busy,
+                rest['x'], rest['y'], rest['t'], rest['p'], t_end, s.pixels, s.busy,
                 s.bursts_i, s.bursts_f, s.ring, s.burst_cell, s.tracks_i, s.tracks_f,
                 s.track_bytes, s.track_cell, s.free, s.reach, self._params,
                 self._len_base, self._len_off, s.counters, s.pend_k, s.pend_t, s.pend_ptr,

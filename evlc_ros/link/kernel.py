@@ -40,8 +40,9 @@ batches and gives the same candidates.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, TypeVar, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -54,6 +55,17 @@ cgutils: Any = _cgutils  # untyped: mypy would refuse its calls
 I64 = npt.NDArray[np.int64]
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
+
+# Compiled without numba's reference-counting runtime (NRT): the kernels allocate nothing, and
+# with it every array handed to a function, inlined or not, and every record read as ``ev[i]``
+# cost atomic reference counts (a fifth of the kernel's time on a dense stream).
+_F = TypeVar('_F', bound=Callable[..., Any])
+
+
+def _kernel(inline: Literal['never', 'always'] = 'never') -> Callable[[_F], _F]:
+    """``njit(cache=True)`` without NRT (``_nrt`` is a numba option its stubs do not list)."""
+    return cast(Callable[[_F], _F], njit(cache=True, inline=inline, _nrt=False))  # type: ignore[call-overload]
+
 
 BURST_CELL = 4
 TRACK_CELL = 16
@@ -266,7 +278,7 @@ class KernelState:
         self.busy[:, :, 0] = NEVER
 
 
-@njit(cache=True)
+@_kernel()
 def _unlink(ti: I64, cells: I64, k: int, tw: int) -> None:
     c = ti[k, T_CELL]
     if c < 0:
@@ -287,7 +299,7 @@ def _unlink(ti: I64, cells: I64, k: int, tw: int) -> None:
     ti[k, T_NEXT] = -1
 
 
-@njit(cache=True)
+@_kernel()
 def _link(ti: I64, cells: I64, k: int, x: float, y: float, tw: int, th: int) -> None:
     cx = min(max(int(x) // TRACK_CELL, 0), tw - 1)
     cy = min(max(int(y) // TRACK_CELL, 0), th - 1)
@@ -300,7 +312,7 @@ def _link(ti: I64, cells: I64, k: int, x: float, y: float, tw: int, th: int) -> 
     ti[k, T_CELL] = c
 
 
-@njit(cache=True)
+@_kernel()
 def _free_track(ti: I64, cells: I64, free: I64, k: int, tw: int) -> None:
     _unlink(ti, cells, k, tw)
     ti[k, T_STATE] = FREE
@@ -308,7 +320,7 @@ def _free_track(ti: I64, cells: I64, free: I64, k: int, tw: int) -> None:
     free[free[0]] = k
 
 
-@njit(cache=True)
+@_kernel()
 def _commit(
     k: int,
     t_now: int,
@@ -430,12 +442,13 @@ def _commit(
         out_f[n_out, O_Y] = tf[k, TF_SY] / sw
         out_f[n_out, O_DEV] = tf[k, TF_DEV] / max(ti[k, T_NB], 1)
         out_f[n_out, O_W] = tf[k, TF_SW] / max(ti[k, T_NB], 1)
-        out_b[n_out, :nb] = tb[k, :nb]
+        for j in range(nb):  # a loop: slice assignment needs NRT (a temporary copy)
+            out_b[n_out, j] = tb[k, j]
         n_out += 1
     return n_out
 
 
-@njit(cache=True)
+@_kernel()
 def _offer(
     k: int,
     t: int,
@@ -533,7 +546,7 @@ def _offer(
     return n_out
 
 
-@njit(cache=True)
+@_kernel()
 def _push_pending(k: int, t: int, pend_k: I64, pend_t: I64, pend_ptr: I64) -> None:
     if pend_ptr[1] - pend_ptr[0] >= PEND_RING:
         pend_ptr[0] += 1  # full: the oldest entry is dropped; its edge commits on the next burst
@@ -543,7 +556,7 @@ def _push_pending(k: int, t: int, pend_k: I64, pend_t: I64, pend_ptr: I64) -> No
     pend_ptr[1] += 1
 
 
-@njit(cache=True)
+@_kernel()
 def _settle(
     t_now: int,
     ti: I64,
@@ -582,7 +595,7 @@ def _settle(
     return n_out
 
 
-@njit(cache=True, inline='always')
+@_kernel('always')
 def _blob_ext(k: int, ti: I64, tf: F64) -> int:
     """Half size (px) of track ``k``'s edge footprint if it is an LED's blob, else 0."""
     sx = ti[k, T_EX1] - ti[k, T_EX0]
@@ -593,7 +606,7 @@ def _blob_ext(k: int, ti: I64, tf: F64) -> int:
     return int(span * BURST_CELL // 2)
 
 
-@njit(cache=True)
+@_kernel()
 def _grow_footprint(
     k: int, b: int, t: int, new_edge: bool, bi: I64, ti: I64, tf: F64, reach: I64, expire: float
 ) -> None:
@@ -617,7 +630,7 @@ def _grow_footprint(
         reach[1] = t
 
 
-@njit(cache=True)
+@_kernel()
 def _merge_bursts(keep: int, gone: int, bi: I64, bf: F64, bcells: I64) -> int:
     """Move open burst ``gone``'s events and cells into the older ``keep``; return ``keep``."""
     a = keep % MAX_BURSTS
@@ -640,7 +653,7 @@ def _merge_bursts(keep: int, gone: int, bi: I64, bf: F64, bcells: I64) -> int:
     return keep
 
 
-@njit(cache=True)
+@_kernel()
 def _meet(a: int, z: int, bi: I64, bf: F64, bcells: I64, merge_dt: int) -> int:
     """Two open bursts meet at an event; return the one it joins (``a``, or their merger).
 
@@ -653,7 +666,7 @@ def _meet(a: int, z: int, bi: I64, bf: F64, bcells: I64, merge_dt: int) -> int:
 
 
 # Inlined: the call would pass two dozen arrays, once per burst.
-@njit(cache=True, inline='always')
+@_kernel('always')
 def _close_burst(
     b: int,
     t_now: int,
@@ -775,8 +788,10 @@ def _close_burst(
         k = free[free[0]]
         free[0] -= 1
         counters[C_TRACKS] += 1
-        ti[k, :] = 0
-        tf[k, :] = 0.0
+        for j in range(NT_I):
+            ti[k, j] = 0
+        for j in range(NT_F):
+            tf[k, j] = 0.0
         ti[k, T_STATE] = SEEKING
         ti[k, T_LAST] = prev
         ti[k, T_CELL] = -1
@@ -797,13 +812,13 @@ def _close_burst(
     return n_out
 
 
-@njit(cache=True, inline='always')
+@_kernel('always')
 def _cell_busy(busy: I64, qy: int, qx: int) -> bool:
     """Whether a TRACK_CELL cell saw flicker in this or the previous window."""
     return bool(max(busy[qy, qx, 1], busy[qy, qx, 2]) >= BUSY_COUNT)
 
 
-@njit(cache=True, inline='always')
+@_kernel('always')
 def _deadline(bi: I64, ring: I64, pend_t: I64, pend_ptr: I64, window: int, due: float) -> float:
     """Stream time at which the oldest open burst closes or the oldest pending edge is due."""
     d = np.inf
@@ -814,9 +829,12 @@ def _deadline(bi: I64, ring: I64, pend_t: I64, pend_ptr: I64, window: int, due: 
     return d
 
 
-@njit(cache=True)
+@_kernel()
 def run(
-    ev: npt.NDArray[np.void],
+    ev_x: npt.NDArray[np.uint16],
+    ev_y: npt.NDArray[np.uint16],
+    ev_t: I64,
+    ev_p: U8,
     t_end: int,
     px: I64,
     busy: I64,
@@ -844,10 +862,11 @@ def run(
 ) -> tuple[int, int]:
     """Process events from the start; stop early when the output is nearly full.
 
-    ``ev`` is an array of EVENT_DTYPE, read in place (copying the fields out of the packed
-    records would cost more than decoding them). Only ON events are used, and only they move
-    the decoder's clock, so a stream gives the same frames with or without its OFF events
-    (the EVT3 path drops them while decoding, see ``Evt3Decoder(polarity=1)``).
+    ``ev_x`` .. ``ev_p`` are the field views of an EVENT_DTYPE array, read in place
+    (copying the fields out of the packed records would cost more than decoding them). Only
+    ON events are used, and only they move the decoder's clock, so a stream gives the same
+    frames with or without its OFF events (the EVT3 path drops them while decoding, see
+    ``Evt3Decoder(polarity=1)``).
 
     Bursts whose window has passed by ``t_end`` are closed at the end (``t_end`` is the
     stream time known to have passed, e.g. the last event's time).
@@ -867,7 +886,7 @@ def run(
     height, width, _ = px.shape
     gh, gw = bcells.shape
     n_out = 0
-    n = ev.shape[0]
+    n = ev_t.shape[0]
     i = 0
     limit = out_i.shape[0] - 64
     t = t_end
@@ -883,14 +902,13 @@ def run(
         if n_out >= limit:
             break
         if i + PREFETCH_AHEAD < n:
-            f = ev[i + PREFETCH_AHEAD]
-            _prefetch_pixel(px, int(f.y), int(f.x))
-        e = ev[i]
+            _prefetch_pixel(px, int(ev_y[i + PREFETCH_AHEAD]), int(ev_x[i + PREFETCH_AHEAD]))
+        k_ev = i
         i += 1
-        if e.p == 0:
+        if ev_p[k_ev] == 0:
             n_off += 1
             continue
-        t = e.t
+        t = ev_t[k_ev]
         if t < now:
             n_back += 1
             continue
@@ -913,8 +931,8 @@ def run(
                     pend_ptr, out_i, out_f, out_b, n_out,
                 )  # fmt: skip
             deadline = _deadline(bi, ring, pend_t, pend_ptr, window, due)
-        x = int(e.x)
-        y = int(e.y)
+        x = int(ev_x[k_ev])
+        y = int(ev_y[k_ev])
         if x >= width or y >= height:
             n_outside += 1
             continue
@@ -928,18 +946,24 @@ def run(
         okv = (f0 & 7) - 2
         is_busy = False
         if t - (f0 >> 3) > onset_gap:
+            # Written with & and | on the comparisons, not `and` / `or`: a noise event's
+            # outcomes are random, and each branch on them costs a misprediction (about 20
+            # cycles) on one event in two; these compile to selects.
             onset = px[y, x, PX_ONSET]
             streak = abs(okv)
             u = (t - onset) / period
             dev = abs(u - np.rint(u))
-            ok = u_lo <= u <= u_hi and dev <= tol
+            ok = (u_lo <= u) & (u <= u_hi) & (dev <= tol)
             short = t - onset < BUSY_WINDOW_US
             qy = y // TRACK_CELL
             qx = x // TRACK_CELL
-            if ok or streak >= 2 or short:
-                # Only then can the cell matter: the usual noise event needs no lookup.
-                is_busy = _cell_busy(busy, qy, qx)
-                ok = ok and (dev <= busy_tol or not is_busy)
+            # The cell matters only for a valid interval, an established chain or a short
+            # one: elsewhere the cell is read but not used. (Inlined by hand: an array passed
+            # to a function, even an inlined one, costs atomic reference counts in numba.)
+            is_busy = (ok | (streak >= 2) | short) & (
+                max(busy[qy, qx, 1], busy[qy, qx, 2]) >= BUSY_COUNT
+            )
+            ok = ok & ((dev <= busy_tol) | (not is_busy))
             tl = busy_tol if is_busy else tol
             ref = onset
             if not ok and streak >= 2:
@@ -956,18 +980,20 @@ def run(
             else:
                 # Flicker marks its cell busy: short intervals off the period grid (an LED
                 # pixel that missed an edge is still on the grid; a quiet one waking up is long).
-                if streak < 2 and short and (u < u_lo or dev > tol):
-                    if t - busy[qy, qx, 0] > BUSY_WINDOW_US:
-                        busy[qy, qx, 0] = t
-                        busy[qy, qx, 2] = busy[qy, qx, 1]
-                        busy[qy, qx, 1] = 0
-                    busy[qy, qx, 1] += 1
+                flag = (streak < 2) & short & ((u < u_lo) | (dev > tol))
+                if flag & (t - busy[qy, qx, 0] > BUSY_WINDOW_US):
+                    busy[qy, qx, 0] = t
+                    busy[qy, qx, 2] = busy[qy, qx, 1]
+                    busy[qy, qx, 1] = 0
+                busy[qy, qx, 1] += 1 if flag else 0
                 px[y, x, PX_PREV] = onset
                 # An established chain survives a stray whose next edge can still follow.
                 okv = -streak if streak >= 2 and t - px[y, x, PX_ANCHOR] <= u_hi * period else 0
             px[y, x, PX_ONSET] = t
         elif okv == 1:
-            is_busy = _cell_busy(busy, y // TRACK_CELL, x // TRACK_CELL)
+            qy = y // TRACK_CELL
+            qx = x // TRACK_CELL
+            is_busy = max(busy[qy, qx, 1], busy[qy, qx, 2]) >= BUSY_COUNT
         px[y, x, PX_LASTOK] = (t << 3) | (okv + 2)
         if okv <= 0 or (okv == 1 and is_busy):
             n_not_periodic += 1
