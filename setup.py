@@ -46,6 +46,7 @@ setup(
         (f'share/{PACKAGE}/config/bringup', glob('config/bringup/*.yaml')),
         (f'share/{PACKAGE}/config/robots', glob('config/robots/*.yaml')),
         (f'share/{PACKAGE}/config/train', glob('config/train/*.yaml')),
+        (f'share/{PACKAGE}/config/dds', glob('config/dds/*.xml')),  # Fast DDS profiles
         (f'share/{PACKAGE}/policies', [p for p in glob('policies/*') if os.path.isfile(p)]),
         (f'share/{PACKAGE}/policies/ablations', glob('policies/ablations/*')),
     ],

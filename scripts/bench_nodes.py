@@ -15,6 +15,10 @@ processes and measures, from a third process:
   packet threshold, DDS both ways, EVT 3.0 and link decoding;
 * CPU seconds per second of each node process.
 
+Every process (the nodes and this one) runs with the Fast DDS profile of ``--dds-profile``
+(default ``config/dds/fastdds_localhost_large.xml``: large shared-memory segments, UDP on
+127.0.0.1 only); ``--dds-profile ''`` measures Fast DDS's built-in transports instead.
+
 Example (about a minute)::
 
     .venv/bin/python scripts/bench_nodes.py --seconds 3 --rate 50 --thresholds 1e-3,2e-3,5e-3
@@ -37,6 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'test' / 'link'))
 W, H = 1280, 720
 PERIOD_US = 100
+DDS_PROFILE = ROOT / 'config' / 'dds' / 'fastdds_localhost_large.xml'
 
 
 def make_recording(path: Path, seconds: float, rate: float, senders: int) -> set[tuple[int, int]]:
@@ -215,7 +220,13 @@ def main() -> int:
     ap.add_argument('--sink', action='store_true',
                     help='no decoder: this process takes the packets (transport only); '
                     'latency is then per packet, from its last event')  # fmt: skip
+    ap.add_argument('--dds-profile', default=str(DDS_PROFILE),
+                    help="Fast DDS XML profile of every process ('': Fast DDS's own)")  # fmt: skip
     args = ap.parse_args()
+    # Before any participant exists: the spawned nodes inherit it (run_case copies os.environ).
+    os.environ.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
+    if args.dds_profile:
+        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(Path(args.dds_profile).resolve())
     tmp = tempfile.TemporaryDirectory(prefix='bench_nodes_')
     raw = args.raw or Path(tmp.name) / 'bench.raw'
     t0 = time.monotonic()
@@ -231,6 +242,7 @@ def main() -> int:
         f'{args.senders} LEDs, {len(sent)} frames sent (made in {time.monotonic() - t0:.0f} s)'
     )
     print(f'machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}')
+    print(f'Fast DDS profile: {args.dds_profile or "(built-in transports)"}')
     rows = []
     for k, th in enumerate(float(x) for x in args.thresholds.split(',')):
         r = run_case(raw, th, args.size_threshold, sent, 60 + k, args.seconds, args.sink)
