@@ -36,7 +36,7 @@ from typing import Any
 import yaml
 
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
-from evlc_ros.loop.step import LOCKSTEP_LATENCY_S, REALTIME_LATENCY_S, namespace
+from evlc_ros.loop.step import namespace
 from evlc_ros.swing.harness import EVAL_SEED
 from evlc_ros.swing.layout import N_ROBOTS, Mode
 
@@ -125,9 +125,6 @@ def plan(opts: argparse.Namespace) -> list[ProcSpec]:
     log_dir = Path(opts.log_dir)
     (log_dir / 'params').mkdir(parents=True, exist_ok=True)
     lockstep = opts.backend == 'sim' and not opts.realtime
-    latency_s = opts.latency_s
-    if latency_s is None:
-        latency_s = LOCKSTEP_LATENCY_S if lockstep else REALTIME_LATENCY_S
     subs = {
         'mode': opts.mode, 'seed': opts.seed, 'base_period_us': opts.base_period_us,
         'device_dir': str(opts.device_dir), 'use_sim_time': 'true' if lockstep else 'false',
@@ -139,7 +136,7 @@ def plan(opts: argparse.Namespace) -> list[ProcSpec]:
             f'steps:={opts.steps}', f'lockstep:={str(lockstep).lower()}',
             f'base_period_us:={opts.base_period_us}', f'device_dir:={opts.device_dir}',
             f'n_robots:={opts.robots}',
-            f'latency_s:={latency_s}', 'exit_when_done:=false',
+            f'latency_s:={opts.latency_s}', 'exit_when_done:=false',
             f'done_file:={(log_dir / "world.done").resolve()}',
         ]  # fmt: skip
         if opts.record:  # rcl refuses an empty value (`-p name:=`)
@@ -350,9 +347,8 @@ def add_graph_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         '--latency-s',
         type=float,
-        default=None,
-        help=f'per-window latency allowance of the step timing (default {LOCKSTEP_LATENCY_S} in '
-        f"lockstep, {REALTIME_LATENCY_S} in real time: the frames' measured latency)",
+        default=0.005,
+        help='per-window latency allowance of the step timing',
     )
     p.add_argument(
         '--realtime', action='store_true', help='sim: real time instead of the lockstep sim clock'

@@ -27,13 +27,12 @@ ROS-free. One pass over time-ordered events, no per-event Python:
    previous onset of the burst's first pixel. A burst much lighter than the track's usual ones
    is noise inside the gate and is ignored; one too soon after the last edge likewise.
 3. **Line code.** The interval since the track's last edge, in base periods, is quantized
-   (2..5 symbols, 6 SYNC, 7 SYNC of an inverted frame, anything else resets the track); an
-   interval off the grid that the track's drift (how far its edges now lag the earliest: a
-   dim LED's pixels answer later over a run of short symbols) puts back on it counts. Symbols
-   (complemented after an inverted frame's SYNC) pack into bytes, and the frame's length is
-   known from its first bytes (tables built from frame.py, so the layout is defined once). A
-   complete frame is emitted as a candidate with the track's centroid over the frame; the
-   CRC, MAC and fields are checked in Python by frame.unpack.
+   (2..5 symbols, 6 SYNC, anything else resets the track); an interval off the grid that the
+   track's drift (how far its edges now lag the earliest: a dim LED's pixels answer later over
+   a run of short symbols) puts back on it counts. Symbols pack into bytes, and the frame's
+   length is known from its first bytes (tables built from frame.py, so the layout is defined
+   once). A complete frame is emitted as a candidate with the track's centroid over the
+   frame; the CRC, MAC and fields are checked in Python by frame.unpack.
 
 All state lives in numpy arrays owned by :class:`KernelState`, so a stream can be fed in any
 batches and gives the same candidates.
@@ -51,10 +50,6 @@ from llvmlite import ir  # type: ignore[import-untyped]
 from numba import njit, types
 from numba.core import cgutils as _cgutils
 from numba.extending import intrinsic
-
-# numba freezes these at compile time; its cache is keyed to this file, so a change of the line
-# code's constants needs a touch of this file (or a cleared __pycache__).
-from evlc_ros.link.linecode import MAX_UNITS, SYMBOL_OFFSET_UNITS, SYNC_INVERTED_UNITS, SYNC_UNITS
 
 cgutils: Any = _cgutils  # untyped: mypy would refuse its calls
 I64 = npt.NDArray[np.int64]
@@ -92,9 +87,8 @@ B_T0, B_N, B_SEQ, B_PREV, B_X0, B_X1, B_Y0, B_Y1, NB_I = range(9)
 # Burst float columns: sum x, sum y.
 B_SX, B_SY, NB_F = 0, 1, 2
 
-# Track int columns; then when the current edge's first burst started, and the footprint
-# (burst cells) of all of that edge's bursts; last, 3 when the frame in flight is inverted
-# (line code v2: its symbols are complemented), else 0.
+# Track int columns; the last six: when the current edge's first burst started, and the
+# footprint (burst cells) of all of that edge's bursts.
 (
     T_STATE,
     T_LAST,
@@ -112,9 +106,8 @@ B_SX, B_SY, NB_F = 0, 1, 2
     T_EX1,
     T_EY0,
     T_EY1,
-    T_INV,
-) = range(17)
-NT_I = 17
+) = range(16)
+NT_I = 16
 # Track float columns: position, velocity, typical burst weight, frame sums, pending edge,
 # drift (how far, in periods, its edges now lag the earliest they came).
 (TF_X, TF_Y, TF_VX, TF_VY, TF_W, TF_SX, TF_SY, TF_SW, TF_DEV, TF_PX, TF_PY, TF_PW, TF_DRIFT) = (
@@ -356,14 +349,14 @@ def _commit(
     units_f = dt / period
     units = int(np.rint(units_f))
     dev = abs(units_f - units)
-    valid = dev <= tol and SYMBOL_OFFSET_UNITS <= units <= MAX_UNITS
+    valid = dev <= tol and 2 <= units <= 6
     drift = tf[k, TF_DRIFT]
     if not valid and drift != 0.0:
         # A dim LED's pixels answer later and later over a run of short symbols and recover
         # after a longer gap: the interval after such a run is short by the drift gathered.
         uc = units_f + drift
         units_c = int(np.rint(uc))
-        if abs(uc - units_c) <= tol and 3 <= units_c <= MAX_UNITS:
+        if abs(uc - units_c) <= tol and 3 <= units_c <= 6:
             units = units_c
             dev = abs(uc - units_c)
             valid = True
@@ -390,10 +383,9 @@ def _commit(
             counters[C_RESETS] += 1
         ti[k, T_STATE] = SEEKING
         return n_out
-    if units >= SYNC_UNITS:
+    if units == 6:
         counters[C_SYNCS] += 1
         ti[k, T_STATE] = IN_FRAME
-        ti[k, T_INV] = 3 if units == SYNC_INVERTED_UNITS else 0
         ti[k, T_NBYTES] = 0
         ti[k, T_NSYM] = 0
         ti[k, T_ACC] = 0
@@ -406,7 +398,7 @@ def _commit(
         return n_out
     if ti[k, T_STATE] != IN_FRAME:
         return n_out
-    ti[k, T_ACC] = (ti[k, T_ACC] << 2) | ((units - SYMBOL_OFFSET_UNITS) ^ ti[k, T_INV])
+    ti[k, T_ACC] = (ti[k, T_ACC] << 2) | (units - 2)
     ti[k, T_NSYM] += 1
     ti[k, T_NB] += 1
     tf[k, TF_SX] += x * w
@@ -535,7 +527,7 @@ def _offer(
     period = params[P_PERIOD]
     tol = params[P_TOL]
     u = (t - ti[k, T_LAST]) / period
-    in_step = 2.0 - tol <= u <= MAX_UNITS + tol and abs(u - np.rint(u)) <= tol
+    in_step = 2.0 - tol <= u <= 6.0 + tol and abs(u - np.rint(u)) <= tol
     if (prev > ti[k, T_LAST] + period and not in_step) or (
         ti[k, T_STATE] == SEEKING and prev > NEVER and w > 4.0 * typical
     ):
@@ -888,7 +880,7 @@ def run(
     onset_gap = params[P_ONSET_GAP]
     due = params[P_SETTLE] + params[P_WINDOW]
     u_lo = 2.0 - tol
-    u_hi = MAX_UNITS + tol
+    u_hi = 6.0 + tol
     merge_dt = window // 4
     busy_tol = min(tol, BUSY_TOL_US / period)
     height, width, _ = px.shape

@@ -1,22 +1,15 @@
-"""The line code, version 2: 4-ary rising-edge pulse-interval modulation, inverted if shorter.
+"""The line code, version 1: 4-ary rising-edge pulse-interval modulation (4-PIM).
 
 Every symbol is one LED pulse: the LED turns on (a rising edge, seen as ON events), stays on
 for ``pulse`` (one base period p by default) and turns off until the next rising edge. The
 interval between consecutive rising edges carries the symbol:
 
-    interval   2p    3p    4p    5p    6p            7p
-    meaning    00    01    10    11    SYNC          SYNC, inverted frame
+    interval   2p    3p    4p    5p    6p
+    meaning    00    01    10    11    SYNC (frame start)
 
-Longer intervals are idle and reset a receiver. A frame is a SYNC followed by its bytes, most
+Longer intervals are idle and reset a receiver. A frame is SYNC followed by its bytes, most
 significant bit pair first (4 symbols per byte); a transmitter repeats its latest frame back
 to back, so the rising edge that ends a frame's last symbol starts the next SYNC.
-
-**Inversion (new in version 2).** A symbol's interval and its complement's (s and 3 - s) add
-up to 7p, so of a frame and its complement one is at most 3.5p per symbol. A frame longer
-than that is sent complemented after the 7p SYNC: the worst case falls from 5p to 3.5p a
-symbol (a 12-byte frame from 246p to 174p, 24.6 to 17.4 ms at 100 us), which is what every
-window of a step must leave room for (evlc_ros.loop.step). A version-1 frame (6p SYNC, never
-inverted) is a valid version-2 frame, so a version-2 receiver reads both.
 
 Why this code: it decodes from ON events alone (only rising edges carry time), from a single
 pixel (one pixel sees every edge), and its decisions are spaced a whole period apart, which is
@@ -36,15 +29,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-LINE_CODE_VERSION = 2
+LINE_CODE_VERSION = 1
 BITS_PER_SYMBOL = 2
 SYMBOLS_PER_BYTE = 8 // BITS_PER_SYMBOL
 SYMBOL_OFFSET_UNITS = 2  # symbol v is an interval of (v + 2) periods
 SYNC_UNITS = 6
-SYNC_INVERTED_UNITS = 7  # SYNC of a frame sent complemented (symbol v as 3 - v)
-#: A symbol's interval plus its complement's, in periods.
-PAIR_UNITS = 2 * SYMBOL_OFFSET_UNITS + 3
-MAX_UNITS = SYNC_INVERTED_UNITS
+MAX_UNITS = SYNC_UNITS
 DEFAULT_BASE_PERIOD_US = 100
 PAPER_BASE_PERIOD_US = 4000
 
@@ -127,27 +117,9 @@ def symbols_to_bytes(symbols: npt.ArrayLike) -> bytes:
 
 
 def frame_units(frame: bytes) -> I64:
-    """Intervals between rising edges for one frame, in periods: SYNC then its symbols.
-
-    A frame whose symbols would take more than 3.5 periods each on average is sent
-    complemented after the inverted SYNC (7p), so no frame takes longer than
-    :func:`max_frame_units`.
-    """
+    """Intervals between rising edges for one frame, in periods: SYNC then its symbols."""
     units = bytes_to_symbols(frame).astype(np.int64) + SYMBOL_OFFSET_UNITS
-    if 2 * int(units.sum()) > PAIR_UNITS * units.size:
-        return np.concatenate([np.array([SYNC_INVERTED_UNITS], np.int64), PAIR_UNITS - units])
     return np.concatenate([np.array([SYNC_UNITS], dtype=np.int64), units])
-
-
-def max_frame_units(frame_bytes: int) -> int:
-    """The longest play of any ``frame_bytes``-byte frame, in periods (SYNC included).
-
-    Not inverted: at most half of ``PAIR_UNITS`` per symbol after the 6p SYNC; inverted: the
-    complement is shorter than half, after the 7p SYNC. Both are at most
-    ``SYNC_UNITS + ceil(PAIR_UNITS * n / 2)`` for n symbols.
-    """
-    n = frame_bytes * SYMBOLS_PER_BYTE
-    return SYNC_UNITS + (PAIR_UNITS * n + 1) // 2
 
 
 def frame_duration_us(frame: bytes, code: LineCode = LineCode()) -> int:
@@ -185,7 +157,7 @@ def edge_schedule(
 def quantize_intervals(
     intervals_us: npt.ArrayLike, base_period_us: float, tolerance: float = 0.35
 ) -> I64:
-    """Intervals in periods: 2..7 where within ``tolerance`` periods of one, else -1.
+    """Intervals in periods: 2..6 where within ``tolerance`` periods of one, else -1.
 
     A receiver's decision rule; -1 (an interval no transmitter sends) resets it.
     """

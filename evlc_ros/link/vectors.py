@@ -14,14 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from evlc_ros.link.frame import PROTOCOL_VERSION, Frame, FrameFormat, pack
-from evlc_ros.link.linecode import (
-    LINE_CODE_VERSION,
-    SYNC_INVERTED_UNITS,
-    LineCode,
-    bytes_to_symbols,
-    edge_schedule,
-    frame_units,
-)
+from evlc_ros.link.linecode import LINE_CODE_VERSION, LineCode, bytes_to_symbols, edge_schedule
 from evlc_ros.swing.layout import SwingMessage
 
 VECTORS_PATH = Path(__file__).with_name(f'protocol_v{PROTOCOL_VERSION}_vectors.json')
@@ -69,8 +62,6 @@ def build() -> dict[str, Any]:
                 },
                 'bytes_hex': raw.hex(),
                 'symbols': ''.join(str(s) for s in bytes_to_symbols(raw).tolist()),
-                # line code v2: sent complemented after the 7p SYNC (the shorter of the two)
-                'inverted': bool(frame_units(raw)[0] == SYNC_INVERTED_UNITS),
                 'base_period_us': period,
                 'schedule': {'t_us': sched.t_us.tolist(), 'level': sched.level.tolist()},
             }
@@ -80,8 +71,7 @@ def build() -> dict[str, Any]:
         'line_code_version': LINE_CODE_VERSION,
         'test_key_hex': TEST_KEY.hex(),
         'schedule_note': 'one play from t0 = 0: a rising edge at each interval boundary, a '
-        'falling edge one base period after each rising edge; an inverted case sends its '
-        'symbols complemented (s as 3 - s) after a 7-period SYNC',
+        'falling edge one base period after each rising edge',
         'cases': cases,
     }
 

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 
 from evlc_ros.link.frame import CRC_BYTES, SWING_BYTES
-from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US, max_frame_units
+from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US, MAX_UNITS, SYMBOLS_PER_BYTE
 
 NS_PER_S = 1_000_000_000
 NS_PER_US = 1_000
@@ -27,18 +27,12 @@ SWING_FRAME_BYTES = 1 + 1 + 2 + SWING_BYTES + CRC_BYTES
 MAX_TURN_DEG = 30.0
 #: Added to the turn phase (see StepTiming.turn_ns).
 SETTLE_NS = 1_000_000
-#: Per-window latency allowance in lockstep: the clock waits for every frame, so only the
-#: decoder's last-edge settle needs room.
-LOCKSTEP_LATENCY_S = 0.005
-#: In real time: frame 1 reaches the sticks 15-23 ms after sense on this project's machine
-#: (landmark detection of the frame taken at sense, then the serial round trip), frame 2 6-10
-#: ms after identify_end; a window leaves room for that before its plays (docs/loop.md).
-REALTIME_LATENCY_S = 0.020
 
 
 def worst_frame_us(base_period_us: int, frame_bytes: int = SWING_FRAME_BYTES) -> int:
-    """Upper bound on one frame's air time: 3.5p a symbol plus the sync (line code v2)."""
-    return max_frame_units(frame_bytes) * base_period_us
+    """Upper bound on one frame's air time: every symbol at its longest (5p) plus the sync."""
+    units = frame_bytes * SYMBOLS_PER_BYTE * (MAX_UNITS - 1) + MAX_UNITS
+    return units * base_period_us
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,12 +44,11 @@ class StepTiming:
         servo_speed_dps: the turntable's speed limit; the turn phase lasts a full
             ``MAX_TURN_DEG`` turn at it.
         latency_s: allowance per window for the host -> M5Stick -> LED start latency (real
-            time) and the decoder's last-edge settle (``LOCKSTEP_LATENCY_S``; real time
-            needs ``REALTIME_LATENCY_S``).
+            time) and the decoder's last-edge settle.
         window_s: length of each of the two windows; 0: ``plays`` worst-case frames plus
             ``latency_s``.
         plays: frames a window holds at least (window_s 0). Two: the LEDs start the new
-            frame at once (within 7 periods), so one play always fits, and the second is a
+            frame at once (within 6 periods), so one play always fits, and the second is a
             retry for a play the decoder missed (measured on the graph: 96.9 % of the frames
             in view decoded with one, 100 % with two).
         decide_s: real time only: allowance after the exchange window for decode,
@@ -65,7 +58,7 @@ class StepTiming:
 
     base_period_us: int = DEFAULT_BASE_PERIOD_US
     servo_speed_dps: float = 300.0
-    latency_s: float = LOCKSTEP_LATENCY_S
+    latency_s: float = 0.005
     window_s: float = 0.0
     decide_s: float = 0.025
     frame_bytes: int = SWING_FRAME_BYTES

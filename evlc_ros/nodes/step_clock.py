@@ -16,7 +16,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
-from evlc_ros.loop.step import REALTIME_LATENCY_S, StepTiming
+from evlc_ros.loop.step import StepTiming
 from evlc_ros.ros.convert import step_to_msg
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
@@ -36,8 +36,8 @@ class StepClockConfig:
                                 min_value=10, max_value=1_000_000, read_only=True)  # fmt: skip
     servo_speed_dps: float = param(300.0, 'turntable speed limit, deg/s (sets the turn phase)',
                                    min_value=1.0, max_value=10_000.0, read_only=True)  # fmt: skip
-    latency_s: float = param(REALTIME_LATENCY_S, 'per-window latency allowance, s',
-                             min_value=0.0, max_value=10.0, read_only=True)  # fmt: skip
+    latency_s: float = param(0.005, 'per-window latency allowance, s', min_value=0.0,
+                             max_value=10.0, read_only=True)  # fmt: skip
     window_s: float = param(0.0, 'window length, s (0: plays worst-case frames + latency_s)',
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
     plays: int = param(2, 'frames a window holds at least (window_s 0)', min_value=1,

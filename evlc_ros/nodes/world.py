@@ -40,13 +40,7 @@ from evlc_ros.hw.m5stick_sim import SimM5Stick
 from evlc_ros.hw.servo_sim import SimServo
 from evlc_ros.link.frame import FrameError, unpack
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
-from evlc_ros.loop.step import (
-    LOCKSTEP_LATENCY_S,
-    REALTIME_LATENCY_S,
-    Phases,
-    StepTiming,
-    namespace,
-)
+from evlc_ros.loop.step import Phases, StepTiming, namespace
 from evlc_ros.ros.convert import ns_to_time, step_to_msg, world_state_to_msg
 from evlc_ros.ros.diagnostics import OK, WARN, Diagnostics
 from evlc_ros.ros.params import ParamBinding, param
@@ -93,9 +87,8 @@ class WorldNodeConfig:
                           max_value=1_000_000, read_only=True)  # fmt: skip
     servo_speed_dps: float = param(300.0, 'turntable speed limit, deg/s', min_value=1.0,
                                    max_value=10_000.0, read_only=True)  # fmt: skip
-    latency_s: float = param(LOCKSTEP_LATENCY_S, 'per-window latency allowance, s (real time '
-                             f'needs more: evlc-bringup gives {REALTIME_LATENCY_S})',
-                             min_value=0.0, max_value=10.0, read_only=True)  # fmt: skip
+    latency_s: float = param(0.005, 'per-window latency allowance, s', min_value=0.0,
+                             max_value=10.0, read_only=True)  # fmt: skip
     window_s: float = param(0.0, 'window length, s (0: plays worst-case frames + latency_s)',
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
     plays: int = param(2, 'frames a window holds at least (window_s 0)', min_value=1,

@@ -318,30 +318,3 @@ def test_stray_onsets_off_the_grid_do_not_break_the_pixels_chain() -> None:
     assert sum(s.size for s in strays) > 500
     assert len(out) == len(sched.frame_ends_us)
     assert dec.counters['track_resets'] == 0
-
-
-def test_inverted_and_plain_frames_decode_and_version_1_frames_still_do() -> None:
-    from evlc_ros.link.linecode import SYNC_INVERTED_UNITS, SYNC_UNITS, frame_units
-
-    long = [pack(Frame(5, 0xFFF0 + i, SwingMessage(180.0, 15, 0xFFFF))) for i in range(6)]
-    frames = _frames(5, 6) + long
-    seqs = sorted([1000 + i for i in range(6)] + [0xFFF0 + i for i in range(6)])
-    inverted = [f for f in frames if frame_units(f)[0] == SYNC_INVERTED_UNITS]
-    plain = [f for f in frames if frame_units(f)[0] == SYNC_UNITS]
-    assert inverted  # the test needs both kinds
-    assert plain
-    sched = edge_schedule(frames, CODE, t0_us=500)
-    out, _ = _decode(led_events(sched.t_us, sched.level, 300, 200, np.random.default_rng(4)))
-    assert sorted(f.seq for f in out) == seqs
-    # Line code v1 never inverted: its frames (6p SYNC, the symbols as they are) still decode.
-    v1 = []
-    for f in frames:
-        u = frame_units(f)
-        v1.append(np.concatenate([[SYNC_UNITS], u[1:] if u[0] == SYNC_UNITS else 7 - u[1:]]))
-    units = np.concatenate(v1)
-    rises = 500 + 100 * np.concatenate([[0], np.cumsum(units)])
-    t = np.empty(2 * rises.size, np.int64)
-    t[0::2], t[1::2] = rises, rises + 100
-    level = np.tile(np.array([1, 0], np.uint8), rises.size)
-    out, _ = _decode(led_events(t, level, 300, 200, np.random.default_rng(5)))
-    assert sorted(f.seq for f in out) == seqs

@@ -9,14 +9,12 @@ from hypothesis import strategies as st
 
 from evlc_ros.link.frame import Frame, FrameFormat, pack, unpack
 from evlc_ros.link.linecode import (
-    SYNC_INVERTED_UNITS,
     SYNC_UNITS,
     LineCode,
     bytes_to_symbols,
     edge_schedule,
     frame_duration_us,
     frame_units,
-    max_frame_units,
     quantize_intervals,
     symbols_to_bytes,
 )
@@ -35,35 +33,6 @@ def test_symbols_round_trip(data: bytes) -> None:
 def test_symbol_order_is_msb_first() -> None:
     assert bytes_to_symbols(b'\x1b').tolist() == [0, 1, 2, 3]
     assert frame_units(b'\x1b').tolist() == [SYNC_UNITS, 2, 3, 4, 5]
-
-
-def test_a_long_frame_is_sent_complemented_after_the_inverted_sync() -> None:
-    # 0xff: four 5p symbols (20p > 4 x 3.5p): sent as four 2p symbols after a 7p SYNC.
-    assert frame_units(b'\xff').tolist() == [SYNC_INVERTED_UNITS, 2, 2, 2, 2]
-    assert frame_units(b'\x00').tolist() == [SYNC_UNITS, 2, 2, 2, 2]
-    # exactly 3.5p a symbol stays as it is
-    assert frame_units(b'\x1b').tolist() == [SYNC_UNITS, 2, 3, 4, 5]
-    assert frame_units(b'\xe4').tolist() == [SYNC_UNITS, 5, 4, 3, 2]
-    assert frame_units(b'\xf4').tolist() == [SYNC_INVERTED_UNITS, 2, 2, 4, 5]
-
-
-@settings(max_examples=200, deadline=None)
-@given(st.binary(min_size=1, max_size=40))
-def test_no_play_is_longer_than_the_bound_and_inversion_is_undone(data: bytes) -> None:
-    units = frame_units(data)
-    assert int(units.sum()) <= max_frame_units(len(data))
-    sym = units[1:] - 2
-    if units[0] == SYNC_INVERTED_UNITS:
-        sym = 3 - sym
-    else:
-        assert units[0] == SYNC_UNITS
-    assert symbols_to_bytes(sym) == data
-
-
-def test_the_bound_is_tight_for_a_swing_frame() -> None:
-    # 12 bytes, 48 symbols: 6 + 168 periods (the version-1 line code's worst case: 6 + 240).
-    assert max_frame_units(12) == 174
-    assert int(frame_units(bytes([0x1B] * 12)).sum()) == 174
 
 
 @settings(max_examples=50, deadline=None)
@@ -85,10 +54,8 @@ def test_schedule_rises_carry_the_symbols(data: bytes, period: int) -> None:
 
 
 def test_quantize_intervals() -> None:
-    q = quantize_intervals(
-        [200, 270, 330, 400, 570, 600, 630, 640, 700, 150, 800], 100, tolerance=0.35
-    )
-    assert q.tolist() == [2, 3, 3, 4, 6, 6, 6, -1, 7, -1, -1]
+    q = quantize_intervals([200, 270, 330, 400, 570, 600, 630, 640, 700, 150], 100, tolerance=0.35)
+    assert q.tolist() == [2, 3, 3, 4, 6, 6, 6, -1, -1, -1]
 
 
 def test_line_code_refuses_bad_timing() -> None:
@@ -121,13 +88,8 @@ def test_vectors_decode_back_to_their_fields() -> None:
         sched = case['schedule']
         rises = np.array(sched['t_us'])[np.array(sched['level']) == 1]
         units = (np.diff(rises) // case['base_period_us']).tolist()
-        if case['inverted']:
-            assert units[0] == SYNC_INVERTED_UNITS
-            assert ''.join(str(5 - u) for u in units[1:]) == case['symbols']
-        else:
-            assert units[0] == SYNC_UNITS
-            assert ''.join(str(u - 2) for u in units[1:]) == case['symbols']
-    assert any(case['inverted'] for case in load()['cases'])
+        assert units[0] == SYNC_UNITS
+        assert ''.join(str(u - 2) for u in units[1:]) == case['symbols']
 
 
 def test_hand_computed_vector() -> None:

@@ -140,17 +140,13 @@ size_t pack_frame(const FrameFields& f, uint8_t* out, size_t cap) {
 EdgePlayer::EdgePlayer(const uint8_t* frame, size_t len, uint32_t base_period_us,
                        uint32_t pulse_us)
     : frame_(frame), len_(len), period_(base_period_us),
-      pulse_(pulse_us ? pulse_us : base_period_us) {
-  uint64_t units = 0;  // the symbols' intervals as they are
-  for (size_t k = 1; k < 4 * len_ + 1; ++k) units += units_at(k);
-  if (2 * units > uint64_t(kPairUnits) * 4 * len_) invert_ = 3;
-}
+      pulse_(pulse_us ? pulse_us : base_period_us) {}
 
 uint32_t EdgePlayer::units_at(size_t k) const {
-  if (k == 0) return invert_ ? kSyncInvertedUnits : kSyncUnits;
+  if (k == 0) return kSyncUnits;
   const size_t s = k - 1;  // symbol index: 4 per byte, most significant pair first
   const uint8_t byte = frame_[s / 4];
-  return kSymbolOffsetUnits + (((byte >> (6 - 2 * (s % 4))) & 3u) ^ invert_);
+  return kSymbolOffsetUnits + ((byte >> (6 - 2 * (s % 4))) & 3u);
 }
 
 bool EdgePlayer::next(uint64_t* t_us, uint8_t* level) {

@@ -11,9 +11,7 @@ namespace evlc {
 
 constexpr uint8_t kProtocolVersion = 1;
 constexpr uint32_t kSyncUnits = 6;
-constexpr uint32_t kSyncInvertedUnits = 7;  // line code v2: the frame follows complemented
 constexpr uint32_t kSymbolOffsetUnits = 2;
-constexpr uint32_t kPairUnits = 2 * kSymbolOffsetUnits + 3;  // a symbol's and its complement's
 constexpr size_t kMaxFrameBytes = 320;
 
 // CRC-32C (Castagnoli, reflected 0x82F63B78, init/xorout 0xFFFFFFFF).
@@ -47,9 +45,7 @@ size_t pack_frame(const FrameFields& f, uint8_t* out, size_t cap);
 
 // Plays frame bytes as LED edges: call next() for each edge (time relative to the start of
 // the play, level 1 = on). Every rising edge is followed by a falling one after pulse_us;
-// the intervals between rising edges are SYNC then 2..5 base periods per 2-bit symbol. Line
-// code v2: a frame whose symbols average more than 3.5 periods is sent complemented (s as
-// 3 - s) after a 7-period SYNC, so no play is longer than 6 + 3.5 periods per symbol.
+// the intervals between rising edges are SYNC then 2..5 base periods per 2-bit symbol.
 class EdgePlayer {
  public:
   EdgePlayer(const uint8_t* frame, size_t len, uint32_t base_period_us, uint32_t pulse_us = 0);
@@ -64,7 +60,6 @@ class EdgePlayer {
   size_t len_;
   uint32_t period_;
   uint32_t pulse_;
-  uint8_t invert_ = 0;  // 3: the symbols are sent complemented, else 0
   size_t rise_ = 0;  // index of the next rising edge (0 .. 4 * len + 1)
   bool fall_pending_ = false;
   uint64_t t_rise_ = 0;
