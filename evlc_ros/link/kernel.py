@@ -946,24 +946,18 @@ def run(
         okv = (f0 & 7) - 2
         is_busy = False
         if t - (f0 >> 3) > onset_gap:
-            # Written with & and | on the comparisons, not `and` / `or`: a noise event's
-            # outcomes are random, and each branch on them costs a misprediction (about 20
-            # cycles) on one event in two; these compile to selects.
             onset = px[y, x, PX_ONSET]
             streak = abs(okv)
             u = (t - onset) / period
             dev = abs(u - np.rint(u))
-            ok = (u_lo <= u) & (u <= u_hi) & (dev <= tol)
+            ok = u_lo <= u <= u_hi and dev <= tol
             short = t - onset < BUSY_WINDOW_US
             qy = y // TRACK_CELL
             qx = x // TRACK_CELL
-            # The cell matters only for a valid interval, an established chain or a short
-            # one: elsewhere the cell is read but not used. (Inlined by hand: an array passed
-            # to a function, even an inlined one, costs atomic reference counts in numba.)
-            is_busy = (ok | (streak >= 2) | short) & (
-                max(busy[qy, qx, 1], busy[qy, qx, 2]) >= BUSY_COUNT
-            )
-            ok = ok & ((dev <= busy_tol) | (not is_busy))
+            if ok or streak >= 2 or short:
+                # Only then can the cell matter: the usual noise event needs no lookup.
+                is_busy = _cell_busy(busy, qy, qx)
+                ok = ok and (dev <= busy_tol or not is_busy)
             tl = busy_tol if is_busy else tol
             ref = onset
             if not ok and streak >= 2:
@@ -980,20 +974,18 @@ def run(
             else:
                 # Flicker marks its cell busy: short intervals off the period grid (an LED
                 # pixel that missed an edge is still on the grid; a quiet one waking up is long).
-                flag = (streak < 2) & short & ((u < u_lo) | (dev > tol))
-                if flag & (t - busy[qy, qx, 0] > BUSY_WINDOW_US):
-                    busy[qy, qx, 0] = t
-                    busy[qy, qx, 2] = busy[qy, qx, 1]
-                    busy[qy, qx, 1] = 0
-                busy[qy, qx, 1] += 1 if flag else 0
+                if streak < 2 and short and (u < u_lo or dev > tol):
+                    if t - busy[qy, qx, 0] > BUSY_WINDOW_US:
+                        busy[qy, qx, 0] = t
+                        busy[qy, qx, 2] = busy[qy, qx, 1]
+                        busy[qy, qx, 1] = 0
+                    busy[qy, qx, 1] += 1
                 px[y, x, PX_PREV] = onset
                 # An established chain survives a stray whose next edge can still follow.
                 okv = -streak if streak >= 2 and t - px[y, x, PX_ANCHOR] <= u_hi * period else 0
             px[y, x, PX_ONSET] = t
         elif okv == 1:
-            qy = y // TRACK_CELL
-            qx = x // TRACK_CELL
-            is_busy = max(busy[qy, qx, 1], busy[qy, qx, 2]) >= BUSY_COUNT
+            is_busy = _cell_busy(busy, y // TRACK_CELL, x // TRACK_CELL)
         px[y, x, PX_LASTOK] = (t << 3) | (okv + 2)
         if okv <= 0 or (okv == 1 and is_busy):
             n_not_periodic += 1
