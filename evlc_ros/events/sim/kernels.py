@@ -259,18 +259,9 @@ def simulate_pixels(
                 # Round robin once full (the pixel's pairs fit: a full cache is rare).
                 c = stored % SETUP_CACHE
                 stored += 1
-                cache[c, 0] = e_c
-                cache[c, 1] = seg_len
-                cache[c, 2] = lin
-                cache[c, 3] = tau1
-                cache[c, 4] = sig
-                cache[c, 5] = h_std
-                cache[c, 6] = a1s
-                cache[c, 7] = a2s
-                cache[c, 8] = c12s
-                cache[c, 9] = s1s
-                cache[c, 10] = k12s
-                cache[c, 11] = inv1s
+                # the read above unpacks these columns in this order
+                cache[c, :] = (e_c, seg_len, lin, tau1, sig, h_std, a1s, a2s, c12s, s1s, k12s,
+                               inv1s)  # fmt: skip
             while t < tk1:
                 if m == 0.0 and settled:
                     if abs(d1 - lin) < eps and abs(d2 - lin) < eps:
