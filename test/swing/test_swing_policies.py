@@ -219,3 +219,37 @@ def test_bench_script_smoke(tmp_path: Path) -> None:
     }
     assert Image.open(out.with_suffix('.png')).size[0] > 100
     assert Image.open(tmp_path / 'bench_sweep_none.gif').n_frames == 21
+
+
+def test_misses_script_counts_add_up(tmp_path: Path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    from evlc_ros.swing.env import SimpleSwingEnv, SwingConfig
+
+    root = Path(__file__).resolve().parents[2]
+    out = tmp_path / 'misses.json'
+    episodes, seed = 30, 5_000_000
+    cmd = [
+        sys.executable, str(root / 'scripts' / 'swing_misses.py'),
+        str(root / 'policies' / 'radio-id.json'), '--episodes', str(episodes),
+        '--seed', str(seed), '--late', '1', '--json', str(out), '--no-progress',
+    ]  # fmt: skip
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    (r,) = json.loads(out.read_text())
+    # step 0 is before any turn: the same misses as the env's start, whatever the policy
+    env = SimpleSwingEnv(config=SwingConfig(mode='radio-id'))
+    start = 0
+    for k in range(episodes):
+        env.reset(seed=seed + k)
+        start += 3 - int(env.records[0].landmarks_in_sight.sum())
+    assert r['misses_per_step_per_1000'][0] == pytest.approx(1000 * start / episodes, abs=0.05)
+    assert start > 0
+    late = sum(r['misses_per_step_per_1000'][1:]) * episodes / 1000
+    hist = r['late_steps_per_episode_hist']
+    assert sum((i + 1) * n for i, n in enumerate(hist)) == r['late_miss_steps']
+    assert 0 < r['late_miss_steps'] <= late + 1e-6  # a step may miss several landmarks
+    assert sum(hist) == r['episodes_with_late_miss']
+    assert sum(r['late_steps_by_robots_turning']) == r['late_miss_steps']
