@@ -82,8 +82,16 @@ MAX_FRAME_BYTES = 320
 MAX_OUT = 4096
 
 # Burst ring columns (int64): first time, event count, sequence number, the previous onset of
-# its first event's pixel (the LED's edge before this one), and its bounding box in burst cells.
-B_T0, B_N, B_SEQ, B_PREV, B_X0, B_X1, B_Y0, B_Y1, NB_I = range(9)
+# its first event's pixel (the LED's edge before this one), its bounding box in burst cells, and
+# a second candidate edge time with its pixel's previous onset (0: none; see LATE_START_N).
+B_T0, B_N, B_SEQ, B_PREV, B_X0, B_X1, B_Y0, B_Y1, B_T1, B_PREV1, NB_I = range(11)
+# A burst that holds at most LATE_START_N events when an event from another burst cell joins it
+# more than LATE_START_GAP periods after its start gets that event's time as a second candidate
+# for its edge: its first events may have been strays (a flickering lamp's pixel next to an LED
+# fires tens of microseconds before the LED's edge and would give the edge its time). The track
+# it is offered to takes the candidate that sits clearly better on its period grid.
+LATE_START_N = 2
+LATE_START_GAP = 0.1
 # Burst float columns: sum x, sum y.
 B_SX, B_SY, NB_F = 0, 1, 2
 
@@ -141,8 +149,9 @@ O_X, O_Y, O_DEV, O_W, NO_F = 0, 1, 2, 3, 4
     C_REPLACED,
     C_NOT_PERIODIC,
     C_TAILS,
-) = range(16)
-N_COUNTERS = 16
+    C_LATE_STARTS,
+) = range(17)
+N_COUNTERS = 17
 COUNTER_NAMES = (
     'on_events',
     'off_events',
@@ -160,6 +169,7 @@ COUNTER_NAMES = (
     'edges_replaced',
     'events_not_periodic',
     'edge_tails',
+    'late_starts',
 )
 
 # Parameters (float64 vector) and their indices.
@@ -771,8 +781,17 @@ def _close_burst(
         _link(ti, tcells, same, tf[same, TF_X], tf[same, TF_Y], tw, th)
         return n_out
     if best >= 0:
+        prev = bi[b, B_PREV]
+        t1 = bi[b, B_T1]
+        if t1 > 0:
+            u0 = (t - ti[best, T_LAST]) / period
+            u1 = (t1 - ti[best, T_LAST]) / period
+            if abs(u1 - np.rint(u1)) < abs(u0 - np.rint(u0)) - 0.05:
+                counters[C_LATE_STARTS] += 1
+                t = t1
+                prev = bi[b, B_PREV1]
         n_out = _offer(
-            best, t, t_now, x, y, w, bi[b, B_PREV], ti, tf, tb, params, len_base, len_off,
+            best, t, t_now, x, y, w, prev, ti, tf, tb, params, len_base, len_off,
             counters, pend_k, pend_t, pend_ptr, out_i, out_f, out_b, n_out,
         )  # fmt: skip
         if ti[best, T_PEND] == t:  # a new edge, or one that replaced a pending edge
@@ -883,6 +902,7 @@ def run(
     u_hi = 6.0 + tol
     merge_dt = window // 4
     busy_tol = min(tol, BUSY_TOL_US / period)
+    late_gap = LATE_START_GAP * period
     height, width, _ = px.shape
     gh, gw = bcells.shape
     n_out = 0
@@ -1022,6 +1042,7 @@ def run(
             joined = ring[1]
             b = joined % MAX_BURSTS
             bi[b, B_T0] = t
+            bi[b, B_T1] = 0
             bi[b, B_PREV] = px[y, x, PX_PREV]
             bi[b, B_N] = 0
             bi[b, B_SEQ] = joined
@@ -1034,6 +1055,14 @@ def run(
             ring[1] += 1
             deadline = _deadline(bi, ring, pend_t, pend_ptr, window, due)
         b = joined % MAX_BURSTS
+        if (
+            own != joined
+            and bi[b, B_N] <= LATE_START_N
+            and bi[b, B_T1] == 0
+            and t - bi[b, B_T0] > late_gap
+        ):
+            bi[b, B_T1] = t
+            bi[b, B_PREV1] = px[y, x, PX_PREV]
         bi[b, B_N] += 1
         bf[b, B_SX] += x + 0.5
         bf[b, B_SY] += y + 0.5

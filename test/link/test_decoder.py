@@ -318,3 +318,28 @@ def test_stray_onsets_off_the_grid_do_not_break_the_pixels_chain() -> None:
     assert sum(s.size for s in strays) > 500
     assert len(out) == len(sched.frame_ends_us)
     assert dec.counters['track_resets'] == 0
+
+
+def test_a_stray_pixel_just_before_an_edge_does_not_time_it() -> None:
+    # A flickering lamp's pixel next to an LED, periodic on the LED's period grid by chance,
+    # fires 80 us (0.32 p) before about half of the LED's edges. Its lone event opens the burst
+    # that the LED's pixels then join from the next cell; timed by its first event, such an
+    # edge would sit off the grid. The burst's second candidate time (the first event from
+    # another cell) sits on the track's grid and is taken (without it, 0 of the 16 plays).
+    period = 250
+    code = LineCode(period)
+    rng = np.random.default_rng(35)
+    sched = edge_schedule(_frames(5, 8), code, t0_us=500, repeat=2)
+    ev = led_events(sched.t_us, sched.level, 300, 200, rng, jitter_us=3.0, latency_us=60.0)
+    end = int(sched.t_us[-1]) + 10 * period
+    stray = np.zeros((end - 500) // (2 * period), EVENT_DTYPE)
+    stray['t'] = 500 + 60 - 80 + 2 * period * np.arange(stray.size)
+    stray['x'], stray['y'], stray['p'] = 305, 200, 1
+    rises = sched.t_us[sched.level > 0.5]
+    early = np.isin(rises + 60 - 80, stray['t']).sum()
+    dec = LinkDecoder(DecoderConfig(base_period_us=period))
+    out = dec.feed(merge(ev, stray)) + dec.flush()
+    assert early > 0.3 * rises.size
+    assert sorted({f.seq for f in out}) == [1000 + i for i in range(8)]
+    assert len(out) >= len(sched.frame_ends_us) - 1
+    assert dec.counters['late_starts'] > 0.3 * early
