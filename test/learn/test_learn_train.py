@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +64,14 @@ def test_smoke_run_beats_random(tmp_path: Path) -> None:
     random = evaluate(RandomPolicy(0), 'event-vlc', episodes=200, seed=EVAL_SEED)
     assert trained.rate_mean > random.rate_mean + 0.05, (trained.rate_mean, random.rate_mean)
     assert (tmp_path / 'smoke' / 'curve.png').stat().st_size > 1000
+    # scripts/eval_runs.py reports the same harness figures for the run
+    script = Path(__file__).resolve().parents[2] / 'scripts' / 'eval_runs.py'
+    cmd = [sys.executable, str(script), str(tmp_path / 'smoke'), '--episodes', '200']
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
+    assert done.returncode == 0, done.stderr
+    line = json.loads(done.stdout)
+    assert line['rate_mean'] == pytest.approx(trained.rate_mean)
+    assert line['val'] == pytest.approx(res.best_val_rate)
 
 
 def test_deterministic_and_resume_equals_straight_run(tmp_path: Path) -> None:

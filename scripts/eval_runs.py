@@ -1,0 +1,48 @@
+"""Evaluate training runs' kept policies on the harness's test episodes; one JSON line each.
+
+Example (the seed study of docs/results.md section 9.1)::
+
+    .venv/bin/python scripts/eval_runs.py out/train/seeds/radio-id-s1 out/train/seeds/radio-s1
+
+Each line: the run folder, the harness's summary (rate of landmarks in sight and its standard
+error, steps until all three, ...) and the run's best validation rate. The env gets the run's
+own ``vlc_reward``, as ``evlc_ros.learn.publish`` does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+for var in ('NUMBA_NUM_THREADS', 'OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
+    os.environ.setdefault(var, '1')
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from evlc_ros.learn.policy_file import load_policy  # noqa: E402
+from evlc_ros.swing.env import SwingConfig  # noqa: E402
+from evlc_ros.swing.harness import EVAL_SEED, evaluate  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: RUN... [--episodes N] [--seed S]."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('runs', nargs='+', help='training output folders (with policy.json)')
+    ap.add_argument('--episodes', type=int, default=10_000)
+    ap.add_argument('--seed', type=int, default=EVAL_SEED, help='first episode seed [test seeds]')
+    args = ap.parse_args(argv)
+    for run in args.runs:
+        pol = load_policy(Path(run) / 'policy.json')
+        training = pol.metadata['training']
+        vlc = float(training.get('config', {}).get('vlc_reward', 0.1))
+        res = evaluate(pol, SwingConfig(mode=pol.mode, vlc_reward=vlc), args.episodes, args.seed)
+        line = {'run': run, **res.summary(), 'val': training['validation']['rate_mean']}
+        print(json.dumps(line), flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
