@@ -92,6 +92,9 @@ B_T0, B_N, B_SEQ, B_PREV, B_X0, B_X1, B_Y0, B_Y1, B_T1, B_PREV1, NB_I = range(11
 # it is offered to takes the candidate that sits clearly better on its period grid.
 LATE_START_N = 2
 LATE_START_GAP = 0.1
+# A track with this many edges is established: a burst within its gate counts as half the gate
+# nearer to it than it is (ties: the track with more edges).
+ESTABLISHED_EDGES = 32
 # Burst float columns: sum x, sum y.
 B_SX, B_SY, NB_F = 0, 1, 2
 
@@ -764,6 +767,11 @@ def _close_burst(
                 px = tf[k, TF_X] + tf[k, TF_VX] * dt
                 py = tf[k, TF_Y] + tf[k, TF_VY] * dt
                 d = (px - x) ** 2 + (py - y) ** 2
+                if d <= g * g and ti[k, T_EDGES] >= ESTABLISHED_EDGES:
+                    # An established track keeps its LED against a young track nearer to the
+                    # burst: in a flickering lamp a seeking track of lamp pixels wanders onto
+                    # the LED, while lamp events pull the LED's own track a pixel or two away.
+                    d = max(np.sqrt(d) - 0.5 * g, 0.0) ** 2 - 1e-3 * ti[k, T_EDGES]
                 if d <= g * g and d <= best_d:
                     best_d = d
                     best = k

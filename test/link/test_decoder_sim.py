@@ -49,11 +49,12 @@ def _flicker_scene(period_us: int, duration_us: int) -> tuple[Scene, dict[int, b
     return scene, frames
 
 
-@pytest.mark.parametrize(('period_us', 'least'), [(100, 24), (250, 7)])
+@pytest.mark.parametrize(('period_us', 'least'), [(100, 27), (250, 9)])
 def test_an_led_in_front_of_a_flickering_lamp_decodes(period_us: int, least: int) -> None:
     # Before flicker-aware onsets (busy cells, chains that survive a stray, noise that never
-    # replaces an edge) these decoded 10 of 27 plays at 100 us and 0 of 10 at 250 us; now 25
-    # and 8.
+    # replaces an edge) these decoded 10 of 27 plays at 100 us and 0 of 10 at 250 us; then 25
+    # and 8; with a burst's second candidate edge time 26 and 9; now, with established tracks
+    # keeping their LED against young lamp tracks, 27 and 9.
     scene, frames = _flicker_scene(period_us, 400_000)
     sim = Simulator(scene, seed=scene.seed)
     ev = np.concatenate(list(sim.run(scene.duration_us, 1000)))
