@@ -51,6 +51,10 @@ from numba import njit, types
 from numba.core import cgutils as _cgutils
 from numba.extending import intrinsic
 
+# numba freezes these at compile time; its cache is keyed to this file, so a change of the line
+# code's constants needs a touch of this file (or a cleared __pycache__).
+from evlc_ros.link.linecode import MAX_UNITS, SYMBOL_OFFSET_UNITS, SYNC_UNITS
+
 cgutils: Any = _cgutils  # untyped: mypy would refuse its calls
 I64 = npt.NDArray[np.int64]
 F64 = npt.NDArray[np.float64]
@@ -362,14 +366,14 @@ def _commit(
     units_f = dt / period
     units = int(np.rint(units_f))
     dev = abs(units_f - units)
-    valid = dev <= tol and 2 <= units <= 6
+    valid = dev <= tol and SYMBOL_OFFSET_UNITS <= units <= MAX_UNITS
     drift = tf[k, TF_DRIFT]
     if not valid and drift != 0.0:
         # A dim LED's pixels answer later and later over a run of short symbols and recover
         # after a longer gap: the interval after such a run is short by the drift gathered.
         uc = units_f + drift
         units_c = int(np.rint(uc))
-        if abs(uc - units_c) <= tol and 3 <= units_c <= 6:
+        if abs(uc - units_c) <= tol and 3 <= units_c <= MAX_UNITS:
             units = units_c
             dev = abs(uc - units_c)
             valid = True
@@ -396,7 +400,7 @@ def _commit(
             counters[C_RESETS] += 1
         ti[k, T_STATE] = SEEKING
         return n_out
-    if units == 6:
+    if units == SYNC_UNITS:
         counters[C_SYNCS] += 1
         ti[k, T_STATE] = IN_FRAME
         ti[k, T_NBYTES] = 0
@@ -411,7 +415,7 @@ def _commit(
         return n_out
     if ti[k, T_STATE] != IN_FRAME:
         return n_out
-    ti[k, T_ACC] = (ti[k, T_ACC] << 2) | (units - 2)
+    ti[k, T_ACC] = (ti[k, T_ACC] << 2) | (units - SYMBOL_OFFSET_UNITS)
     ti[k, T_NSYM] += 1
     ti[k, T_NB] += 1
     tf[k, TF_SX] += x * w
@@ -540,7 +544,7 @@ def _offer(
     period = params[P_PERIOD]
     tol = params[P_TOL]
     u = (t - ti[k, T_LAST]) / period
-    in_step = 2.0 - tol <= u <= 6.0 + tol and abs(u - np.rint(u)) <= tol
+    in_step = 2.0 - tol <= u <= MAX_UNITS + tol and abs(u - np.rint(u)) <= tol
     if (prev > ti[k, T_LAST] + period and not in_step) or (
         ti[k, T_STATE] == SEEKING and prev > NEVER and w > 4.0 * typical
     ):
@@ -767,14 +771,16 @@ def _close_burst(
                 px = tf[k, TF_X] + tf[k, TF_VX] * dt
                 py = tf[k, TF_Y] + tf[k, TF_VY] * dt
                 d = (px - x) ** 2 + (py - y) ** 2
-                if d <= g * g and ti[k, T_EDGES] >= ESTABLISHED_EDGES:
-                    # An established track keeps its LED against a young track nearer to the
-                    # burst: in a flickering lamp a seeking track of lamp pixels wanders onto
-                    # the LED, while lamp events pull the LED's own track a pixel or two away.
-                    d = max(np.sqrt(d) - 0.5 * g, 0.0) ** 2 - 1e-3 * ti[k, T_EDGES]
-                if d <= g * g and d <= best_d:
-                    best_d = d
-                    best = k
+                if d <= g * g:
+                    if ti[k, T_EDGES] >= ESTABLISHED_EDGES:
+                        # An established track keeps its LED against a young track nearer to
+                        # the burst: in a flickering lamp a seeking track of lamp pixels
+                        # wanders onto the LED, while lamp events pull the LED's own track a
+                        # pixel or two away.
+                        d = max(np.sqrt(d) - 0.5 * g, 0.0) ** 2 - 1e-3 * ti[k, T_EDGES]
+                    if d <= best_d:
+                        best_d = d
+                        best = k
                 k = nxt
     if same >= 0:
         counters[C_TAILS] += 1
@@ -907,7 +913,7 @@ def run(
     onset_gap = params[P_ONSET_GAP]
     due = params[P_SETTLE] + params[P_WINDOW]
     u_lo = 2.0 - tol
-    u_hi = 6.0 + tol
+    u_hi = MAX_UNITS + tol
     merge_dt = window // 4
     busy_tol = min(tol, BUSY_TOL_US / period)
     late_gap = LATE_START_GAP * period
