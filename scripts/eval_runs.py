@@ -5,8 +5,8 @@ Example (the seed study of docs/results.md section 9.1)::
     .venv/bin/python scripts/eval_runs.py out/train/seeds/radio-id-s1 out/train/seeds/radio-s1
 
 Each line: the run folder, the harness's summary (rate of landmarks in sight and its standard
-error, steps until all three, ...) and the run's best validation rate. The env gets the run's
-own ``vlc_reward``, as ``evlc_ros.learn.publish`` does.
+error, steps until all three, ...) and the run's best validation rate, evaluated as
+``evlc_ros.learn.publish`` does before it ships a policy (``evaluate_run``).
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ for var in ('NUMBA_NUM_THREADS', 'OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from evlc_ros.learn.policy_file import load_policy  # noqa: E402
-from evlc_ros.swing.env import SwingConfig  # noqa: E402
-from evlc_ros.swing.harness import EVAL_SEED, evaluate  # noqa: E402
+from evlc_ros.learn.publish import evaluate_run  # noqa: E402
+from evlc_ros.swing.harness import EVAL_SEED  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,10 +36,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     for run in args.runs:
         pol = load_policy(Path(run) / 'policy.json')
-        training = pol.metadata['training']
-        vlc = float(training.get('config', {}).get('vlc_reward', 0.1))
-        res = evaluate(pol, SwingConfig(mode=pol.mode, vlc_reward=vlc), args.episodes, args.seed)
-        line = {'run': run, **res.summary(), 'val': training['validation']['rate_mean']}
+        res, _ = evaluate_run(pol, args.episodes, seed=args.seed)
+        line = {
+            'run': run,
+            **res.summary(),
+            'val': pol.metadata['training']['validation']['rate_mean'],
+        }
         print(json.dumps(line), flush=True)
     return 0
 

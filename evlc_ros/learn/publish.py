@@ -16,9 +16,18 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from evlc_ros.learn.policy_file import load_policy, save_policy
+from evlc_ros.learn.policy_file import SwingPolicy, load_policy, save_policy
 from evlc_ros.swing.env import SwingConfig
-from evlc_ros.swing.harness import EVAL_SEED, evaluate
+from evlc_ros.swing.harness import EVAL_SEED, EvalResult, evaluate
+
+
+def evaluate_run(
+    policy: SwingPolicy, episodes: int = 10_000, progress: bool = False, seed: int = EVAL_SEED
+) -> tuple[EvalResult, SwingConfig]:
+    """A trained policy on the test seeds, in an env with its run's own ``vlc_reward``."""
+    cfg = policy.metadata['training'].get('config', {})
+    env_cfg = SwingConfig(mode=policy.mode, vlc_reward=float(cfg.get('vlc_reward', 0.1)))
+    return evaluate(policy, env_cfg, episodes, seed, progress=progress), env_cfg
 
 
 def publish(
@@ -28,9 +37,7 @@ def publish(
     src = Path(run)
     policy = load_policy(src / 'policy.json' if src.is_dir() else src)
     training = dict(policy.metadata['training'])
-    cfg = training.get('config', {})
-    env_cfg = SwingConfig(mode=policy.mode, vlc_reward=float(cfg.get('vlc_reward', 0.1)))
-    res = evaluate(policy, env_cfg, episodes, EVAL_SEED, progress=progress)
+    res, env_cfg = evaluate_run(policy, episodes, progress)
     evaluation = {
         **res.summary(),
         'seed': EVAL_SEED,
