@@ -76,6 +76,24 @@ def test_every_console_script_is_a_real_main() -> None:
             assert module == f'evlc_ros.nodes.{name}', entry
 
 
+def test_a_built_package_holds_every_module_and_its_data(tmp_path: Path) -> None:
+    # colcon installs what `setup.py build` puts in build/lib, not the source tree: a folder
+    # without __init__.py is left out there (the nodes once were), while an editable install
+    # still imports it as a namespace package, so only a real build shows it.
+    subprocess.run(
+        [sys.executable, 'setup.py', '-q', 'build', '--build-base', str(tmp_path / 'b'),
+         'egg_info', '--egg-base', str(tmp_path)],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    built = tmp_path / 'b' / 'lib' / 'evlc_ros'
+    src = ROOT / 'evlc_ros'
+    modules = {p.relative_to(src) for p in src.rglob('*.py') if '__pycache__' not in p.parts}
+    got = {p.relative_to(built) for p in built.rglob('*.py')}
+    assert modules - got == set()
+    for data in ('py.typed', 'link/protocol_v1_vectors.json'):
+        assert (built / data).is_file(), data
+
+
 def test_launch_files_start_only_nodes_the_package_has() -> None:
     # No `launch` package here: check the files parse and name real executables.
     nodes = {e.split('=')[0].strip() for e in _console_scripts()}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -48,7 +49,8 @@ def test_round_trip_matches_torch_actor(saved: Path, actor: Actor) -> None:
     assert pol.mode is Mode.RADIO
     assert pol.layout_version == LAYOUT_VERSION
     assert pol.weights_path == saved.with_suffix('.safetensors')
-    assert pol.sha256 == json.loads(saved.read_text())['weights_sha256']
+    # the metadata's checksum is the weights file's real digest
+    assert pol.sha256 == hashlib.sha256(pol.weights_path.read_bytes()).hexdigest()
     meta = json.loads(saved.read_text())
     assert meta['network']['layers'] == [[16, ACTOR_IN], [16, 16], [1, 16]]
     assert meta['training']['seed'] == 3

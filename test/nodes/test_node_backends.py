@@ -168,9 +168,10 @@ def test_pacer_schedules_against_the_first_packet_without_drift() -> None:
     assert pacer.late_s == pytest.approx(0.0095, abs=1e-9)
     assert pacer.stamp_ns(1_000_000 + 2000) == 5_000_000_000 + 1_000_000
     fast = Pacer(0.0, clock=clock, sleep=clock.sleep)
+    slept = len(clock.slept)
     fast.wait(0)
     fast.wait(10**9)
-    assert clock.slept[-1] < 0.001
+    assert len(clock.slept) == slept  # rate 0: as fast as possible, never a sleep
 
 
 def test_calibration_files(tmp_path: Path) -> None:

@@ -37,7 +37,7 @@ BURST_AT = 40  # packet index of the bad packets
 
 
 def _fault_bag(path: Path) -> tuple[int, int]:
-    """LED frames of three senders with the bad packets at 80 ms; (packets, burst end us)."""
+    """LED frames of three senders, the bad packets at 80 ms; (packets, their event time, us)."""
     rng = np.random.default_rng(8)
     evs = []
     for k, sender in enumerate((1, 2, 3)):
@@ -136,4 +136,6 @@ def test_corrupt_bag_unknown_encoding_and_garbage(rclpy_context: Any, tmp_path: 
     assert senders_before == {1, 2, 3}
     assert {s for s, _ in after} == {1, 2, 3}, sorted((f.sender, f.seq) for f in frames)
     assert len(after) >= 20
-    assert burst_us > 0
+    # the seq split above straddles the garbage burst: frames before it and after it
+    assert max(f.t_us for f in frames if f.seq < 5) < burst_us
+    assert min(f.t_us for f in frames if f.seq >= 30) > burst_us

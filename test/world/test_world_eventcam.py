@@ -105,8 +105,11 @@ def test_rig_leds_are_hidden_by_discs_in_the_line_of_sight() -> None:
     post = Disc(0, 0.2, 0.0)
     assert led_hidden(me, 0.4 - 0.0305, 0.0, 180.0, 0.0015, [post])[0] == 1.0
     frac, side = led_hidden(me, 0.4, 0.2 * 0.03 / 0.2 * 2 + 0.0, 180.0, 0.0015, [post])
-    assert 0.0 <= frac <= 1.0
-    assert side in ('left', 'right')
+    # Partly behind the post's right rim (0.79 of the LED's disc): not all, not none.
+    assert 0.6 < frac < 0.95
+    assert side == 'right'
+    mirrored = led_hidden(me, 0.4, -(0.2 * 0.03 / 0.2 * 2), 180.0, 0.0015, [post])
+    assert mirrored == (pytest.approx(frac), 'left')
     # The LED facing away is hidden by its own robot's disc.
     own = Disc(2, 0.4, 0.0)
     assert led_hidden(me, 0.4 + 0.0305, 0.0, 0.0, 0.0015, [own])[0] == 1.0

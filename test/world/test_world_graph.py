@@ -84,6 +84,7 @@ def test_robots_decode_the_robots_in_view_and_none_other(runs) -> None:
 def test_observations_are_the_envs(runs) -> None:
     records = _records(runs[0][2] / 'records.jsonl')
     matches = [m for r in records for m in r['obs_match']]
+    assert len(matches) == 3 * len(records)  # one entry per robot and step
     assert None not in matches  # every robot built every step's observation
     diffs = [(r['step'], d) for r in records for d in r['obs_diff'] if d]
     # Own angles are never off: the turntable's joint state is the servo's.

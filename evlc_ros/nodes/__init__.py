@@ -1,0 +1,1 @@
+"""The ROS 2 nodes: one per module, each a thin ``main`` over the ROS-free core (docs/nodes.md)."""
