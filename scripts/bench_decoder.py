@@ -346,6 +346,48 @@ def noise_hour(seconds: float, rate_hz: float = 1.0) -> dict[str, Any]:
     }  # fmt: skip
 
 
+def dense_throughput(seconds: float, passes: int = 3) -> dict[str, Any]:
+    """End-to-end Mev/s on the dense 50 Mev/s stream with three LEDs (the throughput target).
+
+    The recording of ``scripts/bench_nodes.py`` (``seconds`` of 50 Mev/s Gen4 background plus
+    three LEDs at p = 100 us sending frames back to back), decoded from its EVT 3.0 bytes with
+    ``LinkDecoder.feed_evt3`` in 2 ms buffers, as the decoder node takes packets; the best of
+    ``passes`` (process time), each pass with a new decoder.
+    """
+    import sys
+    import tempfile
+
+    sys.path.insert(0, str(ROOT / 'scripts'))
+    import bench_nodes
+
+    from evlc_ros.events import rawfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        raw = Path(tmp) / 'dense.raw'
+        sent = bench_nodes.make_recording(raw, seconds, 50.0, 3)
+        with raw.open('rb') as fh:
+            rawfile.read_header(fh)
+            body = np.frombuffer(fh.read(), np.uint8)
+    body = body[: body.size // 2 * 2]
+    step = 2 * max(1, round(body.size / 2 / (seconds * 500)))  # 2 ms of words a buffer
+    bufs = [body[i : i + step].tobytes() for i in range(0, body.size, step)]
+    best = math.inf
+    got: set[tuple[int, int]] = set()
+    events = 0
+    for _ in tqdm(range(passes), desc='dense stream'):
+        dec = LinkDecoder(DecoderConfig(base_period_us=bench_nodes.PERIOD_US))
+        t0 = time.process_time()
+        frames = [f for b in bufs for f in dec.feed_evt3(b)]
+        best = min(best, time.process_time() - t0)
+        got = {(f.sender, f.seq) for f in frames}
+        # ON and OFF: the EVT 3.0 decoder drops the OFF events, its counters have them
+        stats = dec.evt3_stats
+        events = stats.events + stats.filtered if stats is not None else 0
+    return {'seconds': seconds, 'events': int(events), 'frames_sent': len(sent),
+            'frames_decoded': len(got & sent), 'false_frames': len(got - sent),
+            'cpu_s': best, 'mev_s': events / best / 1e6}  # fmt: skip
+
+
 def payload_rate(period_us: int) -> dict[str, float]:
     """Payload bit rate of one LED sending 32-byte bytes frames back to back."""
     raw = pack(Frame(1, 1, None, bytes(range(32))))
@@ -402,10 +444,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--quick', action='store_true', help='0.5 s scenarios, 60 s of noise')
     ap.add_argument('--only', help='comma-separated scenario names')
     ap.add_argument('--no-baseline', action='store_true')
+    ap.add_argument(
+        '--dense-seconds',
+        type=float,
+        default=2.0,
+        help='dense 50 Mev/s stream for the throughput figure (0: skip)',
+    )
     ap.add_argument('--out', type=Path, default=ROOT / 'out' / 'bench_decoder')
     args = ap.parse_args(argv)
     if args.quick:
         args.duration, args.paper_duration, args.noise_seconds = 0.5, 3.0, 60.0
+        args.dense_seconds = min(args.dense_seconds, 0.5)
     # One core: the figures are per core (numba and numpy run single-threaded here).
     if hasattr(os, 'sched_setaffinity'):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -430,6 +479,13 @@ def main(argv: list[str] | None = None) -> int:
     rate = {p: payload_rate(p) for p in (FAST_US, 50)}
     for p, r in rate.items():
         print(f'payload rate at p = {p} us, 32-byte frames: {r["kbit_s"]:.2f} kbit/s per LED')
+    dense = None
+    if args.dense_seconds > 0 and (only is None or 'dense' in only):
+        dense = dense_throughput(args.dense_seconds)
+        print(f'dense stream, {dense["seconds"]:g} s at 50 Mev/s + 3 LEDs '
+              f'({dense["events"] / 1e6:.1f} M events): {dense["mev_s"]:.1f} Mev/s end to end on '
+              f'one core, {dense["frames_decoded"]} of {dense["frames_sent"]} frames, '
+              f'{dense["false_frames"]} false')  # fmt: skip
     noise = None
     if args.noise_seconds > 0 and (only is None or 'noise' in only):
         noise = noise_hour(args.noise_seconds)
@@ -441,7 +497,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     _plot(rows, args.out.with_suffix('.png'))
     result = {'scenarios': {n: {'ours': r, 'baseline': b} for n, r, b in rows},
-              'payload_rate': rate, 'noise': noise}  # fmt: skip
+              'payload_rate': rate, 'dense': dense, 'noise': noise}  # fmt: skip
     args.out.with_suffix('.json').write_text(json.dumps(result, indent=1, default=float))
     print(f'saved {args.out.with_suffix(".png")} and .json')
     return 0

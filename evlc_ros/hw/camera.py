@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 from rosbags.highlevel import AnyReader
 
+from evlc_ros.hw.backoff import Backoff
 from evlc_ros.msgdefs import typestore
 
 IMAGE_SUFFIXES = ('.png', '.jpg', '.jpeg', '.bmp', '.ppm', '.tif', '.tiff')
@@ -262,17 +263,13 @@ class ReconnectingCamera:
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.source = source
-        self.min_backoff_s = min_backoff_s
-        self.max_backoff_s = max_backoff_s
-        self._clock = clock
+        self.backoff = Backoff(min_backoff_s, max_backoff_s, clock)
         self.connected = False
         self.ended = False
         self.disconnects = 0
         self.reconnects = 0
         self.failed_opens = 0
         self.last_error = ''
-        self.backoff_s = min_backoff_s
-        self._next_try = 0.0
         self._opened_once = False
 
     @property
@@ -284,26 +281,27 @@ class ReconnectingCamera:
             return 'connected'
         return 'reconnecting' if self._opened_once else 'not connected'
 
-    def _fail(self, text: str) -> None:
-        self.last_error = text
-        self._next_try = self._clock() + self.backoff_s
-        self.backoff_s = min(self.max_backoff_s, self.backoff_s * 2)
+    @property
+    def retry_in_s(self) -> float:
+        """Seconds until the next attempt to reopen (0 while connected or due now)."""
+        return 0.0 if self.connected else self.backoff.retry_in_s
 
     def read(self) -> CameraFrame | None:
         """The next frame, or ``None`` (camera away, waiting to retry, or recording ended)."""
         if self.ended:
             return None
         if not self.connected:
-            if self._clock() < self._next_try:
+            if not self.backoff.ready():
                 return None
             try:
                 self.source.open()
             except CameraError as exc:
                 self.failed_opens += 1
-                self._fail(str(exc))
+                self.last_error = str(exc)
+                self.backoff.failed()
                 return None
             self.connected = True
-            self.backoff_s = self.min_backoff_s
+            self.backoff.succeeded()
             if self._opened_once:
                 self.reconnects += 1
             self._opened_once = True
@@ -313,8 +311,8 @@ class ReconnectingCamera:
             self.disconnects += 1
             self.connected = False
             self.source.close()
-            self.backoff_s = self.min_backoff_s
-            self._fail(str(exc))
+            self.last_error = str(exc)
+            self.backoff.lost()
             return None
         if frame is None:
             self.ended = True

@@ -11,17 +11,15 @@ device: the state and the counters say what happened.
 from __future__ import annotations
 
 import time
-from collections import Counter
 from collections.abc import Callable
-from typing import Any
 
 import serial
 
 from evlc_ros.hw import m5stick_proto as proto
-from evlc_ros.hw.serial_port import OPEN_ERRORS, close_port, open_port, port_fileno
+from evlc_ros.hw.serial_port import SerialLink
 
 
-class M5StickLink:
+class M5StickLink(SerialLink):
     """One host <-> M5Stick serial link.
 
     Args:
@@ -41,77 +39,24 @@ class M5StickLink:
         tries: int = proto.TRIES,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self.url = url
-        self.baudrate = baudrate
+        super().__init__(url, baudrate, backoff_max_s=5.0, clock=clock)
         self.ack_timeout_s = ack_timeout_s
         self.tries = tries
-        self._clock = clock
-        self._port: Any = None
         self._seq = 0
         self._last_sent = -1e9
-        self._next_open = 0.0
-        self._backoff = 0.1
-        self.stats: Counter[str] = Counter()
-        self._lines = proto.LineReader(self.stats)
-        self.last_error = ''
         self.device_state: tuple[str, ...] = ()
 
     # -- connection -------------------------------------------------------------------------
-    @property
-    def connected(self) -> bool:
-        """Whether the port is open."""
-        return self._port is not None
-
-    def fileno(self) -> int | None:
-        """The open port's file descriptor (None when closed or a URL without one)."""
-        return port_fileno(self._port)
-
     def open(self) -> bool:
         """Open the port if it is closed and the backoff allows; True when open."""
         if self._port is not None:
             return True
-        now = self._clock()
-        if now < self._next_open:
+        if not self._open_port():
             return False
-        try:
-            port = open_port(self.url, self.baudrate)
-        except OPEN_ERRORS as exc:
-            self._failed_open(str(exc))
-            return False
-        self._port = port
-        self._lines.clear()
-        self._backoff = 0.1
-        self.stats['opens'] += 1
+        self._opened()
         return True
 
-    def _failed_open(self, why: str) -> None:
-        self.last_error = f'cannot open {self.url}: {why}'
-        self.stats['open_failures'] += 1
-        self._next_open = self._clock() + self._backoff
-        self._backoff = min(self._backoff * 2, 5.0)
-
-    def close(self) -> None:
-        """Close the port (the next call reopens it)."""
-        if self._port is not None:
-            close_port(self._port)
-        self._port = None
-
-    def _lost(self, exc: Exception) -> None:
-        self.last_error = f'{self.url}: {exc}'
-        self.stats['disconnects'] += 1
-        self.close()
-        self._next_open = self._clock() + self._backoff
-
     # -- lines ------------------------------------------------------------------------------
-    def _read_messages(self) -> list[proto.Message]:
-        """Every complete message waiting on the line (garbage counted and dropped)."""
-        try:
-            chunk = self._port.read(self._port.in_waiting or 1)
-        except (serial.SerialException, OSError) as exc:
-            self._lost(exc)
-            return []
-        return self._lines.feed(chunk)
-
     def _handle(self, msg: proto.Message) -> None:
         if msg.verb == proto.STATE:
             self.device_state = msg.args

@@ -9,18 +9,13 @@ and can be told to misbehave: garbage on the line, a dropped ACK, unplug and rep
 
 from __future__ import annotations
 
-import contextlib
-import os
-import select
-import threading
 import time
-import tty
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from evlc_ros.hw import m5stick_proto as proto
+from evlc_ros.hw.pty_device import PtyDevice
 from evlc_ros.link.linecode import EdgeSchedule, LineCode, edge_schedule
 
 BOOT_BANNER = (
@@ -44,7 +39,7 @@ class Playing:
         return edge_schedule([self.frame], code, t0_us=t0_us, repeat=plays)
 
 
-class SimM5Stick:
+class SimM5Stick(PtyDevice):
     """The device end of a pty; ``path`` is what the host opens.
 
     Args:
@@ -65,69 +60,25 @@ class SimM5Stick:
         clock: Callable[[], float] = time.monotonic,
         on_play: Callable[[], None] | None = None,
     ) -> None:
-        self.path = Path(path)
+        super().__init__(path, banner=BOOT_BANNER if banner else b'', name='sim-m5stick',
+                         poll_s=0.02)  # fmt: skip
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.on_play = on_play
         self.banner = banner
         self._clock = clock
-        self._lock = threading.Lock()
-        self._master = -1
-        self._slave = -1
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
         self._playing: Playing | None = None
         self._last_rx = clock()
         self._drop_acks = 0
-        self.stats: Counter[str] = Counter()
-        self.log: list[proto.Message] = []
 
     # -- power and cable --------------------------------------------------------------------
-    def plug(self) -> None:
-        """Power up on a new pty (boot banner first) and point ``path`` at it."""
-        master, slave = os.openpty()
-        tty.setraw(slave)
-        tty.setraw(master)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.name + '.new')
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        tmp.symlink_to(os.ttyname(slave))
-        tmp.replace(self.path)
-        with self._lock:
-            self._master, self._slave = master, slave
-            self._playing = None
-            self._last_rx = self._clock()
-        if self.banner:
-            os.write(master, BOOT_BANNER)
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name='sim-m5stick', daemon=True)
-        self._thread.start()
-        self.stats['plugs'] += 1
+    def _powered_up(self) -> None:
+        self._playing = None
+        self._last_rx = self._clock()
 
-    def unplug(self) -> None:
-        """Pull the cable: the pty goes away (the host sees an error), the LEDs go dark."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        with self._lock:
-            for fd in (self._master, self._slave):
-                if fd >= 0:
-                    with contextlib.suppress(OSError):
-                        os.close(fd)
-            self._master = self._slave = -1
-            self._playing = None
-        with contextlib.suppress(FileNotFoundError):
-            self.path.unlink()
-
-    close = unplug
+    def _powered_down(self) -> None:
+        self._playing = None  # the LEDs go dark
 
     # -- faults -----------------------------------------------------------------------------
-    def send_garbage(self, data: bytes) -> None:
-        """Write arbitrary bytes to the host (line noise, a crash dump)."""
-        with self._lock:
-            if self._master >= 0:
-                os.write(self._master, data)
-
     def drop_acks(self, n: int = 1) -> None:
         """Execute the next ``n`` commands but do not acknowledge them."""
         self._drop_acks += n
@@ -154,34 +105,15 @@ class SimM5Stick:
             self.on_play()
 
     # -- the firmware loop ------------------------------------------------------------------
-    def _run(self) -> None:
-        buf = b''
-        while not self._stop.is_set():
-            master = self._master
-            if master < 0:
-                return
-            try:
-                ready, _, _ = select.select([master], [], [], 0.02)
-                chunk = os.read(master, 4096) if ready else b''
-            except OSError:
-                return
-            buf += chunk
-            while b'\n' in buf:
-                line, buf = buf.split(b'\n', 1)
-                self._line(line)
-            if len(buf) > proto.MAX_LINE:
-                buf = b''
-                self.stats['overlong'] += 1
-            with self._lock:
-                darkened = self._watchdog()
-            if darkened:
-                self._played()
+    def _tick(self) -> None:
+        with self._lock:
+            darkened = self._watchdog()
+        if darkened:
+            self._played()
 
     def _reply(self, msg: proto.Message) -> None:
         with self._lock:
-            if self._master >= 0:
-                with contextlib.suppress(OSError):
-                    os.write(self._master, msg.encode())
+            self._write(msg.encode())
 
     def _line(self, line: bytes) -> None:
         try:

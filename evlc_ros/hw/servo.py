@@ -18,12 +18,12 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import serial
 
 from evlc_ros.hw import servo_proto as proto
-from evlc_ros.hw.serial_port import OPEN_ERRORS, close_port, open_port, port_fileno
+from evlc_ros.hw.serial_port import SerialLink
 
 #: A reported angle this close to the target counts as arrived, degrees (the line's
 #: resolution is 0.01).
@@ -97,7 +97,7 @@ class Servo(Protocol):
         """Read what the servo reported; the angle once when the last MOVE has settled."""
 
 
-class ServoLink:
+class ServoLink(SerialLink):
     """One host <-> servo controller serial link.
 
     Args:
@@ -125,38 +125,20 @@ class ServoLink:
         backoff_max_s: float = 5.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self.url = url
-        self.baudrate = baudrate
+        super().__init__(url, baudrate, backoff_max_s=backoff_max_s, clock=clock)
         self.speed_dps = speed_dps
         self.ack_timeout_s = ack_timeout_s
         self.tries = max(1, tries)
-        self.backoff_max_s = backoff_max_s
-        self._clock = clock
         self._min, self._max = proto.MIN_DEG, proto.MAX_DEG
         self.set_limits(min_deg, max_deg)
-        self._port: Any = None
         self._seq = 0
-        self._next_open = 0.0
-        self._backoff = 0.1
         self._info: proto.Info | None = None
         self._target: float | None = None
         self._move_seq = -1
         self._settled_pending: float | None = None
         self._state: ServoState | None = None
-        self.stats: Counter[str] = Counter()
-        self._lines = proto.LineReader(self.stats)
-        self.last_error = ''
 
     # -- what is known ----------------------------------------------------------------------
-    @property
-    def connected(self) -> bool:
-        """Whether the port is open and the device answered HELLO."""
-        return self._port is not None
-
-    def fileno(self) -> int | None:
-        """The open port's file descriptor (None when closed or a URL without one)."""
-        return port_fileno(self._port)
-
     @property
     def info(self) -> proto.Info | None:
         """The device's HELLO answer of the current (or last) connection."""
@@ -171,11 +153,6 @@ class ServoLink:
     def state(self) -> ServoState | None:
         """The last known state (from POS or DONE)."""
         return self._state
-
-    @property
-    def backoff_s(self) -> float:
-        """How long until the next reconnection attempt may be made."""
-        return max(0.0, self._next_open - self._clock()) if self._port is None else 0.0
 
     def set_limits(self, min_deg: float, max_deg: float) -> None:
         """The host's travel limits, within the protocol's 0..180.
@@ -197,21 +174,12 @@ class ServoLink:
         """Open the port and greet the device, if closed and the backoff allows; True if open."""
         if self._port is not None:
             return True
-        if self._clock() < self._next_open:
+        if not self._open_port():
             return False
-        try:
-            port = open_port(self.url, self.baudrate)
-        except OPEN_ERRORS as exc:
-            self._retry_later(f'cannot open {self.url}: {exc}')
-            self.stats['open_failures'] += 1
-            return False
-        self._port = port
-        self._lines.clear()
         reply = self._exchange(proto.HELLO)
         if reply is None:
             self.close()
-            self._retry_later(f'{self.url}: no answer to HELLO ({self.last_error})')
-            self.stats['open_failures'] += 1
+            self._failed(f'{self.url}: no answer to HELLO ({self.last_error})')
             return False
         try:
             info = proto.parse_info(reply)
@@ -222,44 +190,17 @@ class ServoLink:
             self.close()
             if info is not None:
                 self.last_error = f'{self.url}: protocol version {info.version}, want 1'
-            self._retry_later(self.last_error)
-            self.stats['open_failures'] += 1
+            self._failed(self.last_error)
             return False
         self._info = info
-        self._backoff = 0.1
-        self.stats['opens'] += 1
+        self._opened()
         # The controller may have rebooted: no move of ours is under way any more.
         self._move_seq = -1
         self._settled_pending = None
         self.set_speed(self.speed_dps)
         return True
 
-    def _retry_later(self, why: str) -> None:
-        self.last_error = why
-        self._next_open = self._clock() + self._backoff
-        self._backoff = min(self._backoff * 2, self.backoff_max_s)
-
-    def close(self) -> None:
-        """Close the port (the next command or poll reopens it)."""
-        if self._port is not None:
-            close_port(self._port)
-        self._port = None
-
-    def _lost(self, exc: Exception) -> None:
-        self.stats['disconnects'] += 1
-        self.close()
-        self._retry_later(f'{self.url}: {exc}')
-
     # -- lines ------------------------------------------------------------------------------
-    def _read_messages(self) -> list[proto.Message]:
-        """Every complete message waiting on the line (garbage counted and dropped)."""
-        try:
-            chunk = self._port.read(self._port.in_waiting or 1)
-        except (serial.SerialException, OSError) as exc:
-            self._lost(exc)
-            return []
-        return self._lines.feed(chunk)
-
     def _handle(self, msg: proto.Message) -> None:
         """An unsolicited message, or a reply that came too late."""
         if msg.verb != proto.DONE:

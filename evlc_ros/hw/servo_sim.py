@@ -13,18 +13,13 @@ in real time) and can misbehave: garbage, dropped replies or DONEs, unplug and r
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
-import os
-import select
-import threading
 import time
-import tty
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 
 from evlc_ros.hw import servo_proto as proto
+from evlc_ros.hw.pty_device import PtyDevice
 from evlc_ros.hw.servo import ServoState
 
 BOOT_BANNER = b'\r\n\x00\xfe servo controller (simulated) booting\r\nready\r\n'
@@ -99,7 +94,7 @@ class ServoModel:
         self._t0 = t
 
 
-class SimServo:
+class SimServo(PtyDevice):
     """A servo controller on the device end of a pty; ``path`` is what the host opens.
 
     Args:
@@ -135,7 +130,8 @@ class SimServo:
         max_speed_dps = speed_dps if max_speed_dps is None else max_speed_dps
         if not 0 < speed_dps <= max_speed_dps:
             raise ValueError(f'speed_dps must be in (0, {max_speed_dps}], got {speed_dps}')
-        self.path = Path(path)
+        super().__init__(path, banner=BOOT_BANNER if banner else b'', name='sim-servo',
+                         poll_s=0.005 if auto_poll else 0.02)  # fmt: skip
         self.clock = clock
         self.on_move = on_move
         self.auto_poll = auto_poll
@@ -143,19 +139,12 @@ class SimServo:
         self.boot_speed_dps = speed_dps
         self.max_speed_dps = max_speed_dps
         self.model = ServoModel(initial_deg, speed_dps, min_deg, max_deg)
-        self._lock = threading.RLock()
-        self._master = -1
-        self._slave = -1
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
         self._done_seq: int | None = None  # the MOVE whose DONE is owed
         self._last_cmd: tuple[proto.Message, proto.Message] | None = None
         self._tx_seq = 0
         self._drop_replies = 0
         self._drop_dones = 0
         self.moves = 0
-        self.stats: Counter[str] = Counter()
-        self.log: list[proto.Message] = []
 
     # -- the simulated world's view ---------------------------------------------------------
     def angle_at(self, t: float) -> float:
@@ -180,11 +169,6 @@ class SimServo:
         with self._lock:
             return self.model.moving_at(self.clock())
 
-    @property
-    def connected(self) -> bool:
-        """Whether the cable is in."""
-        return self._master >= 0
-
     def set_angle(self, deg: float) -> None:
         """Teleport to ``deg`` and stop there (an episode reset): no DONE is owed."""
         with self._lock:
@@ -208,60 +192,20 @@ class SimServo:
             return True
 
     # -- power and cable --------------------------------------------------------------------
-    def plug(self) -> None:
-        """Power up on a new pty (banner first) and point ``path`` at it.
+    def _powered_up(self) -> None:
+        # The servo stays where it is; the controller forgets its move and its speed.
+        now = self.clock()
+        self.model.set_angle(self.model.angle_at(now), now)
+        self.model.set_speed(self.boot_speed_dps, now)
+        self._done_seq = None
+        self._last_cmd = None
 
-        The servo stays where it is; the controller forgets its move and its speed.
-        """
-        master, slave = os.openpty()
-        tty.setraw(slave)
-        tty.setraw(master)
-        fcntl.fcntl(master, fcntl.F_SETFL, fcntl.fcntl(master, fcntl.F_GETFL) | os.O_NONBLOCK)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.name + '.new')
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        tmp.symlink_to(os.ttyname(slave))
-        tmp.replace(self.path)
-        with self._lock:
-            now = self.clock()
-            self.model.set_angle(self.model.angle_at(now), now)
-            self.model.set_speed(self.boot_speed_dps, now)
-            self._done_seq = None
-            self._last_cmd = None
-            self._master, self._slave = master, slave
-            if self.banner:
-                self._write(BOOT_BANNER)
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name='sim-servo', daemon=True)
-        self._thread.start()
-        self.stats['plugs'] += 1
-
-    def unplug(self) -> None:
-        """Pull the cable: the pty goes away (the host sees an error), the servo stops."""
-        self._stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=2.0)
-        with self._lock:
-            for fd in (self._master, self._slave):
-                if fd >= 0:
-                    with contextlib.suppress(OSError):
-                        os.close(fd)
-            self._master = self._slave = -1
-            now = self.clock()
-            self.model.set_angle(self.model.angle_at(now), now)
-            self._done_seq = None
-        with contextlib.suppress(FileNotFoundError):
-            self.path.unlink()
-
-    close = unplug
+    def _powered_down(self) -> None:
+        now = self.clock()  # the servo stops where it is
+        self.model.set_angle(self.model.angle_at(now), now)
+        self._done_seq = None
 
     # -- faults -----------------------------------------------------------------------------
-    def send_garbage(self, data: bytes) -> None:
-        """Write arbitrary bytes to the host (line noise, a crash dump)."""
-        with self._lock:
-            self._write(data)
-
     def drop_replies(self, n: int = 1) -> None:
         """Execute the next ``n`` commands but send no reply (a lost ACK)."""
         self._drop_replies += n
@@ -271,37 +215,9 @@ class SimServo:
         self._drop_dones += n
 
     # -- the firmware -----------------------------------------------------------------------
-    def _write(self, data: bytes) -> None:
-        """Write to the host (lock held); a full pty buffer (nobody reading) drops it."""
-        if self._master < 0:
-            return
-        try:
-            os.write(self._master, data)
-        except BlockingIOError:
-            self.stats['tx_overflow'] += 1
-        except OSError:
-            self.stats['tx_errors'] += 1
-
-    def _run(self) -> None:
-        buf = b''
-        master = self._master
-        while not self._stop.is_set():
-            try:
-                ready, _, _ = select.select([master], [], [], 0.005 if self.auto_poll else 0.02)
-                chunk = os.read(master, 4096) if ready else b''
-            except BlockingIOError:
-                chunk = b''
-            except OSError:
-                return
-            buf += chunk
-            while b'\n' in buf:
-                line, buf = buf.split(b'\n', 1)
-                self._line(line)
-            if len(buf) > proto.MAX_LINE:
-                buf = b''
-                self.stats['overlong'] += 1
-            if self.auto_poll:
-                self.poll()
+    def _tick(self) -> None:
+        if self.auto_poll:
+            self.poll()
 
     def _line(self, line: bytes) -> None:
         try:

@@ -289,6 +289,14 @@ class LinkDecoder:
         t_end = clock + self.config.window_us + settle + 2
         return self.feed(np.zeros(0, EVENT_DTYPE), t_end_us=t_end)
 
+    @property
+    def evt3_stats(self) -> Any:
+        """The EVT 3.0 decoder's ``DecodeStats`` for what :meth:`feed_evt3` took (None before).
+
+        Its ``events`` are the ON events decoded, ``filtered`` the OFF events it dropped.
+        """
+        return None if self._evt3 is None else self._evt3.stats
+
     def feed_evt3(self, data: Any) -> list[DecodedFrame]:
         """Decode EVT3 words (bytes-like, or an EventPacket-like object with ``events``)."""
         from evlc_ros.events.evt3 import Evt3Decoder

@@ -123,6 +123,9 @@ class UsbCamNode(Node):
         return BagCamera(cfg.file_path, cfg.bag_topic, image_to_numpy, cfg.loop)
 
     def _check(self, cfg: UsbCamConfig) -> None:
+        if cfg.reconnect_min_s > cfg.reconnect_max_s:
+            raise ValueError(f'reconnect_min_s {cfg.reconnect_min_s} is above reconnect_max_s '
+                             f'{cfg.reconnect_max_s}')  # fmt: skip
         # A CalibrationError is a ValueError: the parameter binding refuses with its text.
         load_calibration(cfg.camera_info_url)
 
@@ -237,7 +240,7 @@ class UsbCamNode(Node):
             'disconnects': cam.disconnects,
             'reconnects': cam.reconnects,
             'failed_opens': cam.failed_opens,
-            'retry_in_s': round(cam.backoff_s, 2),
+            'retry_in_s': round(cam.retry_in_s, 2),
             'calibrated': self._calibration is not None,
             'last_error': cam.last_error,
         }
