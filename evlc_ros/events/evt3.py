@@ -53,8 +53,9 @@ ROLLOVER_TOLERANCE: Final = 10
 #: The encodings this codec accepts in an ``EventPacket``.
 SUPPORTED_ENCODINGS: Final = ('evt3',)
 
-# Largest coordinate an 11-bit field can hold plus one: bounds when the geometry is unknown.
-_MAX_COORD = 2048
+#: EVT 3.0 addresses are 11 bits: a sensor is at most this many pixels wide and high (also
+#: the bounds while the geometry is unknown).
+MAX_COORD: Final = 2048
 
 # Decoder state slots (int64 array so that the numba kernel can save and resume).
 _S_TIME_STATE = 0  # 0: no TIME_HIGH yet, 1: TIME_HIGH seen, 2: time valid (TIME_LOW after it)
@@ -622,8 +623,8 @@ class Evt3Decoder:
     def _decode_words(self, words: npt.NDArray[np.uint16]) -> Decoded:
         self._state[_S_FIRST_T] = -1
         n = words.shape[0]
-        width = _MAX_COORD if self.width is None else self.width
-        height = _MAX_COORD if self.height is None else self.height
+        width = MAX_COORD if self.width is None else self.width
+        height = MAX_COORD if self.height is None else self.height
         # One event per word covers all but vector-heavy streams; the kernel stops when full
         # and another chunk is added. Triggers are rare: a small scratch array, copied out.
         ev = np.empty(n + 64, dtype=EVENT_DTYPE)
@@ -645,8 +646,8 @@ class Evt3Decoder:
     ) -> Decoded:
         """Go on where the first kernel call stopped (an output array was full)."""
         n = words.shape[0]
-        width = _MAX_COORD if self.width is None else self.width
-        height = _MAX_COORD if self.height is None else self.height
+        width = MAX_COORD if self.width is None else self.width
+        height = MAX_COORD if self.height is None else self.height
         tr = self._tr_scratch.copy()
         ev_chunks: list[EventArray] = []
         tr_chunks: list[TriggerArray] = []
@@ -864,7 +865,7 @@ class Evt3Encoder:
     """
 
     def __init__(self, width: int = 1280, height: int = 720, *, sort: bool = True) -> None:
-        if not (0 < width <= _MAX_COORD and 0 < height <= _MAX_COORD):
+        if not (0 < width <= MAX_COORD and 0 < height <= MAX_COORD):
             raise Evt3Error(f'EVT 3.0 holds sensors up to 2048x2048, not {width}x{height}')
         self.width = width
         self.height = height

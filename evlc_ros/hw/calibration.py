@@ -27,6 +27,9 @@ from urllib.parse import unquote, urlparse
 
 import yaml
 
+#: How many distortion coefficients OpenCV's camera model takes (0: none).
+DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
+
 _SOURCE_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -119,9 +122,12 @@ def parse_calibration(text: str, origin: str = 'calibration') -> Calibration:
     if not isinstance(doc, dict):
         raise CalibrationError(f'{origin}: not a calibration mapping')
     try:
-        width, height = int(doc['image_width']), int(doc['image_height'])
-    except (KeyError, TypeError, ValueError) as exc:
+        size = doc['image_width'], doc['image_height']
+        width, height = int(size[0]), int(size[1])
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise CalibrationError(f'{origin}: needs image_width and image_height') from exc
+    if any(isinstance(v, bool) for v in size) or width <= 0 or height <= 0:
+        raise CalibrationError(f'{origin}: image size {size[0]!r} x {size[1]!r} is not a size')
     k = _matrix(doc, 'camera_matrix', 3, 3)
     if k is None:
         raise CalibrationError(f'{origin}: needs camera_matrix')
@@ -131,6 +137,10 @@ def parse_calibration(text: str, origin: str = 'calibration') -> Calibration:
         d = [float(v) for v in (d_data or [])]
     except (TypeError, ValueError) as exc:
         raise CalibrationError(f'{origin}: distortion_coefficients not numbers') from exc
+    if len(d) not in DISTORTION_LENGTHS:
+        raise CalibrationError(
+            f'{origin}: {len(d)} distortion coefficients, OpenCV takes {DISTORTION_LENGTHS}'
+        )
     r = _matrix(doc, 'rectification_matrix', 3, 3) or [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0]
     p = _matrix(doc, 'projection_matrix', 3, 4)
     if p is None:

@@ -182,6 +182,13 @@ class SwingPolicy:
 def _check_layers(tensors: Mapping[str, npt.NDArray[Any]], shapes: Any) -> list[tuple[F32, F32]]:
     if not isinstance(shapes, list) or not shapes:
         raise PolicyError('metadata network.layers must be a non-empty list of [out, in]')
+    for k, shape in enumerate(shapes):
+        if not (
+            isinstance(shape, list)
+            and len(shape) == 2
+            and all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in shape)
+        ):
+            raise PolicyError(f'metadata network.layers[{k}] is {shape!r}, not [out, in] > 0')
     expected = {f'l{k}.{p}' for k in range(len(shapes)) for p in ('weight', 'bias')}
     if set(tensors) != expected:
         raise PolicyError(
@@ -232,10 +239,13 @@ def load_policy(
         raise PolicyError(f'metadata file missing: {meta_path}')
     try:
         meta = json.loads(meta_path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise PolicyError(f'metadata {meta_path} is not readable JSON: {exc}') from exc
     if not isinstance(meta, dict):
         raise PolicyError(f'metadata {meta_path} is not a JSON object')
+    for key in ('training', 'evaluation'):
+        if not isinstance(meta.get(key, {}), dict):
+            raise PolicyError(f'metadata {meta_path}: {key!r} must be an object')
     if meta.get('format') != FORMAT or meta.get('format_version') != FORMAT_VERSION:
         raise PolicyError(
             f'{meta_path}: format {meta.get("format")!r} v{meta.get("format_version")!r}, '
@@ -261,7 +271,10 @@ def load_policy(
         )
     if not weights.is_file():
         raise PolicyError(f'weights file missing: {weights}')
-    digest = _sha256(weights)
+    try:
+        digest = _sha256(weights)
+    except OSError as exc:
+        raise PolicyError(f'weights file {weights} is not readable: {exc}') from exc
     if digest != meta.get('weights_sha256'):
         raise PolicyError(
             f"{weights}: SHA-256 {digest[:12]}... does not match the metadata's "
@@ -280,8 +293,8 @@ def load_policy(
 
 def describe(policy: SwingPolicy) -> str:
     """One line for logs: mode, layout, shapes, evaluation."""
-    ev = policy.metadata.get('evaluation', {})
-    rate = ev.get('rate_mean')
+    ev = policy.metadata.get('evaluation')
+    rate = ev.get('rate_mean') if isinstance(ev, dict) else None
     rate_s = f'{100 * rate:.2f} %' if isinstance(rate, float) and math.isfinite(rate) else '?'
     shapes = 'x'.join(str(s[0]) for s in policy.metadata['network']['layers'])
     return f'{policy.mode.value} layout v{policy.layout_version} [{shapes}] rate {rate_s}'

@@ -207,6 +207,8 @@ class StepAssembler:
                 self.counters['own_frames'] += 1  # a reflection of our own LEDs
             elif not 1 <= f.sender <= self.n_robots:
                 self.counters['foreign_frames'] += 1
+            elif not (math.isfinite(f.bearing_deg) and math.isfinite(f.payload.angle_deg)):
+                self.counters['non_finite_frames'] += 1  # no observation can hold it
             else:
                 kept.append(f)
         if kept:
@@ -221,6 +223,9 @@ class StepAssembler:
             return []
         if not 1 <= sender <= self.n_robots:
             self.counters['foreign_radio'] += 1
+            return []
+        if not math.isfinite(payload.angle_deg):
+            self.counters['non_finite_radio'] += 1
             return []
         self._radio.append((stamp_ns, sender, payload))
         return self._ready_or_nothing()

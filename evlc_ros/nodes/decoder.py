@@ -21,7 +21,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 
-from evlc_ros.events.evt3 import SUPPORTED_ENCODINGS, Evt3Decoder, Evt3Error
+from evlc_ros.events.evt3 import MAX_COORD, SUPPORTED_ENCODINGS, Evt3Decoder, Evt3Error
 from evlc_ros.link.decoder import DecodedFrame, DecoderConfig, Intrinsics, LinkDecoder
 from evlc_ros.link.frame import FrameFormat, load_key
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
@@ -87,6 +87,7 @@ class DecoderNode(Node):
         super().__init__('decoder', **kwargs)
         self._params = ParamBinding(self, DecoderNodeConfig, self._on_change, self._check)
         self._intrinsics: Intrinsics | None = None
+        self._info_size: tuple[int, int] | None = None  # from the event camera's CameraInfo
         self._evt3: Evt3Decoder | None = None
         self._link = self._make_decoder(self._params.config)
         self._warm_up()
@@ -160,6 +161,8 @@ class DecoderNode(Node):
 
     # -- data -------------------------------------------------------------------------------
     def _on_info(self, msg: CameraInfo) -> None:
+        if 0 < msg.width <= MAX_COORD and 0 < msg.height <= MAX_COORD:
+            self._info_size = (int(msg.width), int(msg.height))
         intr = intrinsics_from_camera_info(msg)
         if intr is not None and intr != self._intrinsics:
             self._intrinsics = intr
@@ -181,11 +184,17 @@ class DecoderNode(Node):
             st['refused_packets'] += 1
             self._error(f'refused packet of encoding {msg.encoding!r}: only evt3 is decoded')
             return
-        if self._evt3 is None or (self._evt3.width, self._evt3.height) != (msg.width, msg.height):
+        geometry = self._geometry(msg)
+        if geometry is None:
+            return
+        if self._evt3 is None or (self._evt3.width, self._evt3.height) != geometry:
             # ON events only: the link decoder reads no others, so they are not even written.
-            self._evt3 = Evt3Decoder(int(msg.width), int(msg.height), polarity=1)
+            self._evt3 = Evt3Decoder(*geometry, polarity=1)
             self._filtered = 0
-            self._link = self._make_decoder(self._params.config, int(msg.width), int(msg.height))
+            self._link = self._make_decoder(self._params.config, *geometry)
+            # what the debug image holds belongs to the old sensor
+            self._recent_events.clear()
+            self._recent_frames.clear()
         self._frame_id = msg.header.frame_id
         try:
             events, _ = self._evt3.feed_packet(msg)
@@ -220,6 +229,25 @@ class DecoderNode(Node):
             self._pub.publish(out)
             self._progress_ns = max(self._progress_ns, stamp_ns)
             self._recent_frames.extend(frames)
+
+    def _geometry(self, msg: EventPacket) -> tuple[int, int] | None:
+        """The sensor size to decode a packet with, or None (the packet refused and reported).
+
+        A packet without a size (0 x 0) is decoded with the size already in use, else with
+        the event camera's CameraInfo; one beyond what EVT 3.0 can address is refused.
+        """
+        width, height = int(msg.width), int(msg.height)
+        if width == 0 and height == 0:
+            if self._evt3 is not None:
+                return self._evt3.width, self._evt3.height
+            if self._info_size is not None:
+                return self._info_size
+        if 0 < width <= MAX_COORD and 0 < height <= MAX_COORD:
+            return width, height
+        self._stats['refused_packets'] += 1
+        self._error(f'refused packet of sensor size {width} x {height}: EVT 3.0 addresses '
+                    f'1..{MAX_COORD} pixels a side, and no size is known instead')  # fmt: skip
+        return None
 
     def _error(self, text: str) -> None:
         if text != self._last_error:

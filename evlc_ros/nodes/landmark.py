@@ -15,6 +15,7 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 from evlc_msgs.msg import Landmark as LandmarkMsg
 from evlc_msgs.msg import LandmarkArray
 from rclpy.node import Node
@@ -107,19 +108,19 @@ class LandmarkNode(Node):
         k = list(msg.k)
         if len(k) == 9 and k[0] > 0 and k[4] > 0 and msg.width and msg.height:
             d = tuple(float(v) for v in msg.d)
-            self._camera = Camera(int(msg.width), int(msg.height), k[0], k[4], k[2], k[5], d)
+            try:
+                self._camera = Camera(int(msg.width), int(msg.height), k[0], k[4], k[2], k[5], d)
+            except ValueError as exc:  # the camera in use stays
+                self._refuse('refused_camera_info', f'camera_info refused: {exc}')
 
     def _on_image(self, msg: Image) -> None:
         t0 = time.perf_counter()
         try:
             rgb = as_rgb(image_to_numpy(msg), msg.encoding)
-        except ValueError as exc:
-            self._stats['refused_images'] += 1
-            if str(exc) != self._last_error:
-                self.get_logger().warning(str(exc))
-            self._last_error = str(exc)
+            found = self._detector.detect(rgb, self._camera, self._params.config.hfov_deg)
+        except (ValueError, cv2.error) as exc:  # an image OpenCV cannot take, too
+            self._refuse('refused_images', str(exc))
             return
-        found = self._detector.detect(rgb, self._camera, self._params.config.hfov_deg)
         out = LandmarkArray()
         out.header = msg.header
         out.visible_bits = found.visible_bits
@@ -135,6 +136,13 @@ class LandmarkNode(Node):
         if self._debug_pub.get_subscription_count():
             self._debug_pub.publish(numpy_to_image(draw_debug(rgb, found), 'bgr8', msg.header))
         self._last_ms = (time.perf_counter() - t0) * 1e3
+
+    def _refuse(self, counter: str, text: str) -> None:
+        """Count and report a refused input (logged once while it repeats)."""
+        self._stats[counter] += 1
+        if text != self._last_error:
+            self.get_logger().warning(text)
+        self._last_error = text
 
     def _report(self) -> tuple[bytes, str, dict[str, object]]:
         values: dict[str, object] = dict(self._stats)

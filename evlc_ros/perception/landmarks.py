@@ -28,6 +28,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from evlc_ros.hw.calibration import DISTORTION_LENGTHS
+
 #: Landmark ids and names, in bit order.
 NAMES: tuple[str, ...] = ('red', 'green', 'blue')
 #: Drawing colours (BGR) of the debug image.
@@ -77,6 +79,15 @@ class Camera:
     cx: float
     cy: float
     distortion: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if len(self.distortion) not in DISTORTION_LENGTHS:
+            raise ValueError(
+                f'{len(self.distortion)} distortion coefficients, OpenCV takes '
+                f'{DISTORTION_LENGTHS}'
+            )
+        if self.width <= 0 or self.height <= 0 or self.fx <= 0 or self.fy <= 0:
+            raise ValueError(f'not a camera: {self.width} x {self.height} px, f {self.fx}')
 
     @staticmethod
     def from_hfov(width: int, height: int, hfov_deg: float) -> Camera:
@@ -188,7 +199,7 @@ class LandmarkDetector:
         small: Any = rgb
         if w0 > cfg.max_width:
             scale = cfg.max_width / w0
-            small = cv2.resize(rgb, (cfg.max_width, round(h0 * scale)),
+            small = cv2.resize(rgb, (cfg.max_width, max(1, round(h0 * scale))),
                                interpolation=cv2.INTER_AREA)  # fmt: skip
         img = self.normalise(small)
         hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)

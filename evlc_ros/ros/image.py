@@ -27,11 +27,14 @@ def image_to_numpy(msg: Image) -> npt.NDArray[Any]:
     """The pixels of ``msg`` as an (h, w) or (h, w, c) array (a copy, native byte order).
 
     Raises:
-        ValueError: unknown encoding, or a data size that does not match the header.
+        ValueError: unknown encoding, an empty image, or a data size that does not match the
+            header.
     """
     if msg.encoding not in ENCODINGS:
         raise ValueError(f'unsupported image encoding {msg.encoding!r}')
     channels, dtype = ENCODINGS[msg.encoding]
+    if msg.width == 0 or msg.height == 0:
+        raise ValueError(f'empty image: {msg.width}x{msg.height}')
     dt = np.dtype(dtype).newbyteorder('>' if msg.is_bigendian else '<')
     row = msg.width * channels * dt.itemsize
     if msg.step < row or len(msg.data) < msg.step * msg.height:

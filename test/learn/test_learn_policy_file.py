@@ -14,6 +14,7 @@ from evlc_ros.learn.maddpg import ACTOR_IN, Actor
 from evlc_ros.learn.policy_file import (
     PolicyError,
     SwingPolicy,
+    describe,
     load_policy,
     paths_of,
     save_policy,
@@ -152,6 +153,56 @@ def test_metadata_must_match_weights(saved: Path) -> None:
     _write(saved, {'format': 'something-else'})
     with pytest.raises(PolicyError, match='format'):
         load_policy(saved)
+
+
+@pytest.mark.parametrize(
+    'layers',
+    [
+        [1, 2, 3, 4, 5],
+        [None, [16, 16], [1, 16]],
+        [[16, ACTOR_IN], ['16', 16], [1, 16]],
+        [[16, ACTOR_IN, 3]],
+    ],
+)
+def test_malformed_layer_shapes_are_a_policy_error(saved: Path, layers: list[object]) -> None:
+    # Not a TypeError from deep inside: policypi refuses a PolicyError with its reason.
+    meta = _meta(saved)
+    meta['network'] = {**meta['network'], 'layers': layers}  # type: ignore[dict-item]
+    _write(saved, meta)
+    with pytest.raises(PolicyError, match=r'network.layers\[\d\] is'):
+        load_policy(saved)
+
+
+@pytest.mark.parametrize('key', ['evaluation', 'training'])
+def test_evaluation_and_training_must_be_objects(saved: Path, key: str) -> None:
+    meta = _meta(saved)
+    meta[key] = [1]
+    _write(saved, meta)
+    with pytest.raises(PolicyError, match=f"'{key}' must be an object"):
+        load_policy(saved)
+
+
+def test_unparsable_metadata_and_unreadable_weights(saved: Path) -> None:
+    meta_text = saved.read_text()
+    saved.write_text('[' * 100_000)  # nested past the JSON parser's recursion limit
+    with pytest.raises(PolicyError, match='not readable JSON'):
+        load_policy(saved)
+    saved.write_text(meta_text)
+    weights = saved.with_suffix('.safetensors')
+    weights.unlink()
+    weights.mkdir()  # there, but not a file anyone can read
+    with pytest.raises(PolicyError, match='weights file missing'):
+        load_policy(saved)
+    weights.rmdir()
+    weights.symlink_to('/proc/self/mem')  # a file whose read fails (EIO)
+    with pytest.raises(PolicyError, match='not readable'):
+        load_policy(saved)
+
+
+def test_describe_copes_with_a_missing_evaluation(saved: Path) -> None:
+    pol = load_policy(saved)
+    del pol.metadata['evaluation']
+    assert describe(pol).endswith('rate ?')
 
 
 def test_non_finite_weights_refused(tmp_path: Path) -> None:

@@ -150,6 +150,27 @@ def test_event_vlc_messages_are_the_last_exchange_frames() -> None:
     assert asm.counters['foreign_frames'] == 1
 
 
+def test_frames_with_non_finite_values_are_counted_not_built() -> None:
+    # A NaN angle or bearing would fail the observation builder's quantisation (and end the
+    # node); it is dropped and counted, and the step is built from the rest.
+    for mode in ('event-vlc', 'radio-id'):
+        asm = StepAssembler(1, mode, grace_ns=0)
+        ph = TIMING.first_phases(10**9)
+        asm.on_step(StepInfo(0, 0, ph))
+        asm.on_joint_state(ph.sense, 45.0)
+        asm.on_landmarks(ph.sense, 0b001)
+        bad = SwingMessage(float('nan'), 0b010, 0)
+        good = SwingMessage(20.0, 0b010, 0)
+        frames = [Frame(2, 0, float('inf'), good), Frame(3, 0, 5.0, bad), Frame(2, 1, -12.0, good)]
+        asm.on_frames(ph.identify_end + 10, frames)
+        asm.on_radio(ph.identify_end, 3, SwingMessage(float('inf'), 0, 0))
+        asm.on_radio(ph.identify_end, 2, good)
+        (built,) = asm.on_frames(ph.exchange_end + 5, []) or asm.poll(ph.exchange_end + 10**9)
+        assert np.isfinite(built.frame).all()
+        assert asm.counters['non_finite_frames'] == 2
+        assert asm.counters['non_finite_radio'] == (1 if mode == 'radio-id' else 0)
+
+
 def test_waits_for_decoder_progress_then_falls_back_in_real_time() -> None:
     asm = StepAssembler(2, 'none', grace_ns=5_000_000)
     ph = TIMING.first_phases(10**9)

@@ -194,6 +194,15 @@ def test_calibration_files(tmp_path: Path) -> None:
                       (': : :', 'not YAML')]:  # fmt: skip
         with pytest.raises(CalibrationError, match=why):
             parse_calibration(text)
+    k = 'camera_matrix: {data: [2, 0, 1, 0, 2, 1, 0, 0, 1]}\n'
+    for size, why in [('.inf', 'image_width'), ('-5', 'not a size'), ('true', 'not a size'),
+                      ('0', 'not a size')]:  # fmt: skip
+        with pytest.raises(CalibrationError, match=why):
+            parse_calibration(f'image_width: {size}\nimage_height: 2\n{k}')
+    # OpenCV takes 4, 5, 8, 12 or 14 coefficients: 3 would fail at the first detection
+    with pytest.raises(CalibrationError, match='3 distortion coefficients'):
+        parse_calibration(f'image_width: 4\nimage_height: 2\n{k}'
+                          'distortion_coefficients: {data: [0.1, 0.0, 0.0]}\n')  # fmt: skip
     with pytest.raises(CalibrationError, match='cannot read'):
         load_calibration(f'file://{tmp_path}/none.yaml')
     with pytest.raises(CalibrationError, match='unsupported URL scheme'):
