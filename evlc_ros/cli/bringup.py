@@ -376,6 +376,38 @@ def add_graph_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: a random one)')
 
 
+def check_graph_arguments(p: argparse.ArgumentParser, opts: argparse.Namespace) -> None:
+    """Refuse, as argparse does (exit 2), what the graph's nodes would refuse once started.
+
+    So that a bad value is one line before anything starts (or evlc-demo clears its output),
+    not a node's traceback after it; a policy file is loaded and checked for the mode here too.
+    """
+    from evlc_ros.learn.policy_file import PolicyError, load_policy
+
+    if opts.episodes < 1 or opts.steps < 1:
+        p.error(f'--episodes and --steps must be >= 1, got {opts.episodes} and {opts.steps}')
+    if opts.base_period_us <= 0:
+        p.error(f'--base-period-us must be > 0, got {opts.base_period_us}')
+    if not 0 <= opts.latency_s <= 10:
+        p.error(f'--latency-s must be in 0 .. 10, got {opts.latency_s}')
+    for item in opts.world_param or []:
+        name, sep, _ = item.partition(':=')
+        if not (sep and name and name.replace('_', '').replace('.', '').isalnum()):
+            p.error(f'--world-param {item!r}: want NAME:=VALUE')
+    for item in opts.robot_param or []:
+        node, sep, rest = item.partition(':')
+        name, sep2, _ = rest.partition(':=')
+        if not (sep and sep2 and node and name):
+            p.error(f'--robot-param {item!r}: want NODE:NAME:=VALUE')
+    for flag in ('policy', 'swap_policy'):
+        path = getattr(opts, flag, None)
+        if path:
+            try:
+                load_policy(path, expected_mode=opts.mode)
+            except PolicyError as exc:
+                p.error(f'--{flag.replace("_", "-")}: {exc}')
+
+
 def parser() -> argparse.ArgumentParser:
     """The evlc-bringup command line."""
     p = argparse.ArgumentParser(prog='evlc-bringup', description=__doc__.splitlines()[0])
@@ -404,7 +436,13 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the graph until the world (or the replay) ends, Ctrl-C, or a node dies."""
-    opts = parser().parse_args(argv)
+    p = parser()
+    opts = p.parse_args(argv)
+    check_graph_arguments(p, opts)
+    # the nodes run in the repository root: every path they are given is absolute
+    opts.log_dir = str(Path(opts.log_dir).resolve())
+    if opts.record:
+        opts.record = str(Path(opts.record).resolve())
     if opts.robots != N_ROBOTS and opts.backend == 'sim':
         print(f'evlc-bringup: the simulated world and the policies are for {N_ROBOTS} robots; '
               f'--robots {opts.robots} is refused', file=sys.stderr)  # fmt: skip

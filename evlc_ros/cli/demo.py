@@ -38,6 +38,7 @@ from evlc_ros.cli.bringup import (
     ProcSpec,
     Supervisor,
     add_graph_arguments,
+    check_graph_arguments,
     plan,
     ros_env,
     stop_on_sigterm,
@@ -260,20 +261,27 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the experiment and print its table."""
-    opts = parser().parse_args(argv)
+    p = parser()
+    opts = p.parse_args(argv)
+    check_graph_arguments(p, opts)
     if opts.robots != N_ROBOTS or opts.landmarks != N_LANDMARKS:
         print(f'evlc-demo: the shipped policies are for {N_ROBOTS} robots and {N_LANDMARKS} '
               f'landmarks (observation layout v1); {opts.robots} robots and {opts.landmarks} '
               'landmarks are refused', file=sys.stderr)  # fmt: skip
         return 2
-    out = Path(opts.out)
+    # Absolute: the nodes run in the repository root, whatever the directory it is called from.
+    out = Path(opts.out).resolve()
     if out.exists():
+        # only a previous run's results are replaced, never another folder given by mistake
+        if not out.is_dir() or (any(out.iterdir()) and not (out / 'logs').is_dir()):
+            p.error(f'--out {opts.out}: exists and is not an evlc-demo output; remove it or '
+                    'choose another')  # fmt: skip
         shutil.rmtree(out)
     out.mkdir(parents=True)
     opts.backend, opts.bag, opts.no_step_clock, opts.robot_ids = 'sim', None, False, None
     opts.log_dir = str(out / 'logs')
-    opts.device_dir = str(out.resolve() / 'dev')
-    opts.record = str(out.resolve() / 'records.jsonl')
+    opts.device_dir = str(out / 'dev')
+    opts.record = str(out / 'records.jsonl')
     extra: list[ProcSpec] = []
     if not opts.no_bag:
         topics = [t if t.startswith('/') else f'{namespace(n)}/{t}'

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -86,10 +87,20 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         """Validate values that would otherwise fail late or silently."""
+        for f in fields(self):  # a YAML file may hold anything: its types first
+            value: Any = getattr(self, f.name)
+            kind = _KINDS[str(f.type)]
+            if kind is float and isinstance(value, int) and not isinstance(value, bool):
+                setattr(self, f.name, float(value))
+            elif not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+                raise ValueError(f'{f.name} must be {kind.__name__}, got {value!r}')
+            elif isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f'{f.name} must be finite, got {value!r}')
         self.mode = Mode(self.mode).value
         if self.critic not in CRITICS:
             raise ValueError(f'critic must be one of {CRITICS}, got {self.critic!r}')
-        for name in ('episodes', 'envs', 'batch', 'hidden', 'eval_episodes', 'buffer_episodes'):
+        for name in ('episodes', 'envs', 'batch', 'hidden', 'eval_episodes', 'buffer_episodes',
+                     'eval_every', 'checkpoint_every'):  # fmt: skip
             if getattr(self, name) < 1:
                 raise ValueError(f'{name} must be >= 1')
         for name in ('actor_layers', 'critic_layers', 'f_layers'):
@@ -120,10 +131,17 @@ class TrainConfig:
     @classmethod
     def from_yaml(cls, path: str | Path) -> TrainConfig:
         """Load from a YAML mapping."""
-        data = yaml.safe_load(Path(path).read_text()) or {}
+        try:
+            data = yaml.safe_load(Path(path).read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise ValueError(f'{path}: not YAML ({exc})') from exc
         if not isinstance(data, dict):
             raise ValueError(f'{path}: expected a mapping of training options')
         return cls.from_dict(data)
+
+
+#: The field types of TrainConfig (annotations are strings under ``from __future__``).
+_KINDS: dict[str, type] = {'str': str, 'int': int, 'float': float, 'bool': bool}
 
 
 def _bool(text: str) -> bool:

@@ -206,8 +206,13 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
     ep_done, updates, wall_prev = 0, 0, 0.0
     best_rate = -1.0
     best_actor = {k: v.clone() for k, v in agent.actor.state_dict().items()}
+    if resume and not ckpt.exists():
+        print(f'evlc-train: no checkpoint in {out}: starting from episode 0', file=sys.stderr)
     if resume and ckpt.exists():
-        data = torch.load(ckpt, weights_only=True)
+        try:
+            data = torch.load(ckpt, weights_only=True)
+        except Exception as exc:  # torch raises pickle's, zip's and its own errors here
+            raise ValueError(f'{ckpt} is not a readable checkpoint: {exc}') from exc
         saved = TrainConfig.from_dict(data['config'])
         # Only the length, the folder (a copied run), logging and progress may change.
         free = {'episodes', 'out', 'progress', 'tensorboard', 'eval_episodes'}
@@ -423,7 +428,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = shlex.join(['evlc-train', *args_list])
     try:
         res = train(cfg, resume=args.resume, command=command)
-    except (ValueError, RuntimeError) as exc:  # config/checkpoint mismatch, missing package
+    except (ValueError, RuntimeError, OSError) as exc:  # config or checkpoint, missing package,
+        # an output folder that cannot be made
         print(f'evlc-train: {exc}', file=sys.stderr)
         return 2
     print(

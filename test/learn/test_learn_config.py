@@ -38,6 +38,29 @@ def test_refuses_bad_values(tmp_path: Path) -> None:
         TrainConfig.from_yaml(bad)
 
 
+@pytest.mark.parametrize(
+    ('text', 'why'),
+    [
+        ('episodes: abc', "episodes must be int, got 'abc'"),
+        ('episodes:', 'episodes must be int, got None'),
+        ('episodes: true', 'episodes must be int, got True'),
+        ('gamma: x', "gamma must be float, got 'x'"),
+        ('lr_actor: .nan', 'lr_actor must be finite'),
+        ('tensorboard: 1', 'tensorboard must be bool'),
+        ('eval_every: 0', 'eval_every must be >= 1'),
+        ('episodes: [1', 'not YAML'),
+    ],
+)
+def test_a_yaml_of_wrong_types_is_a_value_error(tmp_path: Path, text: str, why: str) -> None:
+    # evlc-train reports a ValueError in one line; a TypeError deep in training was a traceback
+    path = tmp_path / 'c.yaml'
+    path.write_text(text + '\n')
+    with pytest.raises(ValueError, match=why):
+        TrainConfig.from_yaml(path)
+    assert TrainConfig(lr_actor=1).lr_actor == 1.0  # an int where a float goes is fine
+    assert isinstance(TrainConfig(lr_actor=1).lr_actor, float)
+
+
 @pytest.mark.parametrize('path', sorted((ROOT / 'config' / 'train').glob('*.yaml')), ids=str)
 def test_shipped_configs_load(path: Path) -> None:
     cfg = TrainConfig.from_yaml(path)

@@ -94,6 +94,14 @@ def test_resume_refuses_a_changed_config(tmp_path: Path) -> None:
         train(_tiny(tmp_path / 'a', lr_actor=0.1), resume=True)
 
 
+def test_resume_from_a_corrupt_checkpoint_is_a_value_error(tmp_path: Path) -> None:
+    out = tmp_path / 'a'
+    out.mkdir()
+    (out / 'checkpoint.pt').write_bytes(b'not a checkpoint')
+    with pytest.raises(ValueError, match='not a readable checkpoint'):
+        train(_tiny(out, episodes=16), resume=True)
+
+
 def test_cli_writes_every_artefact(tmp_path: Path) -> None:
     out = tmp_path / 'cli'
     argv = ['--config', str(SMOKE), '--out', str(out), '--episodes', '16', '--envs', '8']
