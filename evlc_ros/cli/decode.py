@@ -61,12 +61,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f'evlc-decode: {exc}', file=sys.stderr)
         return 2
     width, height = src.width or 1280, src.height or 720
-    if args.fx is not None:
-        intr = Intrinsics(args.fx, args.fx, args.cx if args.cx is not None else width / 2,
-                          height / 2)  # fmt: skip
-    else:
-        intr = Intrinsics.from_fov(width, height, args.hfov)
     try:
+        if args.fx is not None:
+            intr = Intrinsics(args.fx, args.fx, args.cx if args.cx is not None else width / 2,
+                              height / 2)  # fmt: skip
+        else:
+            intr = Intrinsics.from_fov(width, height, args.hfov)
         cfg = DecoderConfig(
             width=width, height=height, base_period_us=args.period, tolerance=args.tolerance,
             gate_px=args.gate, fmt=FrameFormat(args.id_bytes), key=key,
@@ -76,7 +76,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f'evlc-decode: {exc}', file=sys.stderr)
         return 2
     dec = LinkDecoder(cfg)
-    out = args.out.open('w', encoding='utf-8') if args.out else sys.stdout
+    try:
+        out = args.out.open('w', encoding='utf-8') if args.out else sys.stdout
+    except OSError as exc:
+        print(f'evlc-decode: cannot write {args.out}: {exc}', file=sys.stderr)
+        return 2
     n = 0
     bar = tqdm(total=src.total, unit=src.unit, unit_scale=True, disable=args.quiet,
                desc='decode', file=sys.stderr)  # fmt: skip

@@ -23,12 +23,19 @@ def _int(text: str) -> int:
     return int(text, 0)
 
 
+def _angle(text: str) -> float:
+    value = float(text)
+    if not 0.0 <= value <= 180.0:  # NaN fails too
+        raise argparse.ArgumentTypeError(f'{text!r} is not an angle in 0..180 degrees')
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command line of evlc-encode."""
     p = argparse.ArgumentParser(prog='evlc-encode', description=__doc__.splitlines()[0])
     p.add_argument('--sender', type=_int, required=True, help='sender ID')
     p.add_argument('--seq', type=_int, default=0, help='sequence number (0..65535)')
-    p.add_argument('--angle', type=float, help='Swing payload: view angle, degrees (0..180)')
+    p.add_argument('--angle', type=_angle, help='Swing payload: view angle, degrees (0..180)')
     p.add_argument('--landmarks', type=_int, default=0, help='Swing payload: landmark bits')
     p.add_argument('--robots', type=_int, default=0, help='Swing payload: robot bits')
     p.add_argument('--data-hex', default='', help='generic bytes, as hex')
@@ -63,7 +70,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     text = sched.to_json() + '\n' if args.json else sched.to_csv()
     if args.out:
-        args.out.write_text(text, encoding='utf-8')
+        try:
+            args.out.write_text(text, encoding='utf-8')
+        except OSError as exc:
+            print(f'evlc-encode: cannot write {args.out}: {exc}', file=sys.stderr)
+            return 2
         ms = (sched.t_us[-1] - sched.t_us[0]) / 1000
         print(f'evlc-encode: frame {raw.hex()} ({len(raw)} bytes), {sched.t_us.size} edges, '
               f'{ms:.3f} ms -> {args.out}', file=sys.stderr)  # fmt: skip

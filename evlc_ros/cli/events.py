@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from evlc_ros.events import bag as bagio
 from evlc_ros.events import io as evio
-from evlc_ros.events.evt3 import Evt3Error
+from evlc_ros.events.evt3 import MAX_COORD, Evt3Error
 from evlc_ros.events.rawfile import RawFileError
 
 #: Bin width for the peak event rate.
@@ -280,8 +280,10 @@ def _render(args: argparse.Namespace) -> int:
     if not 1 <= n_frames <= MAX_FRAMES:
         raise ValueError(f'--frames must be between 1 and {MAX_FRAMES}')
     frame_us = args.frame_us if clip else args.duration_us
-    if frame_us < 1 or args.scale < 1:
-        raise ValueError('--frame-us, --duration-us and --scale must be positive')
+    if frame_us < 1 or not 1 <= args.scale <= 16:
+        raise ValueError('--frame-us and --duration-us must be positive, --scale 1..16')
+    if clip and not 0.1 <= args.fps <= 1000:  # NaN fails too
+        raise ValueError(f'--fps must be 0.1 .. 1000, got {args.fps}')
     src, chunks = evio.open_source(
         args.input, topic=args.topic, width=args.width, height=args.height
     )
@@ -297,6 +299,9 @@ def _render(args: argparse.Namespace) -> int:
             if frames is None:
                 w = int(src.width or int(ev['x'].max()) + 1)
                 h = int(src.height or int(ev['y'].max()) + 1)
+                if w > MAX_COORD or h > MAX_COORD:
+                    raise ValueError(f'events up to x {w - 1}, y {h - 1}: beyond any sensor '
+                                     f'(EVT 3.0 addresses 0..{MAX_COORD - 1})')  # fmt: skip
                 frames = _Frames(w, h, args.scale)
             if t0 is None:
                 t0 = int(ev['t'][0])

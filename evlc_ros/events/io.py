@@ -167,6 +167,8 @@ def _load_npz(path: Path) -> tuple[EventArray, TriggerArray, tuple[int, int] | N
                 raise FormatError(f'{path}: .npz lacks arrays {missing}')
             ev = make_events(z['x'], z['y'], z['t'], z['p'])
             if 'trigger_t' in z.files:
+                if 'trigger_p' not in z.files:
+                    raise FormatError(f'{path}: .npz has trigger_t but no trigger_p')
                 tid = z['trigger_id'] if 'trigger_id' in z.files else 0
                 tr = make_triggers(z['trigger_t'], z['trigger_p'], tid)
             else:
@@ -174,7 +176,8 @@ def _load_npz(path: Path) -> tuple[EventArray, TriggerArray, tuple[int, int] | N
             geo = None
             if 'width' in z.files and 'height' in z.files:
                 geo = int(z['width']), int(z['height'])
-    except (OSError, zipfile.BadZipFile, ValueError) as exc:
+    except (OSError, EOFError, zipfile.BadZipFile, ValueError, TypeError) as exc:
+        # EOFError: an empty file; TypeError: a width that is not one number
         if isinstance(exc, FormatError):
             raise
         raise FormatError(f'{path}: not a readable .npz ({exc})') from exc
@@ -193,7 +196,7 @@ def _read_npz(src: Source) -> Iterator[tuple[Chunk, int]]:
 def _read_npy(src: Source) -> Iterator[tuple[Chunk, int]]:
     try:
         arr = np.load(src.path, mmap_mode='r', allow_pickle=False)
-    except (OSError, ValueError) as exc:
+    except (OSError, EOFError, ValueError) as exc:  # EOFError: an empty file
         raise FormatError(f'{src.path}: not a readable .npy ({exc})') from exc
     if arr.dtype.names is None or arr.ndim != 1:
         raise FormatError(f'{src.path}: .npy must be a 1-D structured array with x, y, t, p')

@@ -60,12 +60,17 @@ def make_events(x: Any, y: Any, t: Any, p: Any) -> EventArray:
         A new array of :data:`EVENT_DTYPE`.
 
     Raises:
-        ValueError: When the lengths differ.
+        ValueError: When the lengths differ, or a coordinate does not fit the dtype's uint16
+            (a negative one would wrap to 65535 and below).
     """
     xs, ys, ts, ps = (np.asarray(a).ravel() for a in (x, y, t, p))
     n = xs.size
     if not ys.size == ts.size == ps.size == n:
         raise ValueError(f'x, y, t, p lengths differ: {xs.size}, {ys.size}, {ts.size}, {ps.size}')
+    for name, c in (('x', xs), ('y', ys)):
+        narrow = c.dtype.kind == 'u' and c.dtype.itemsize <= 2  # fits: no check to pay for
+        if n and not narrow and not (c.min() >= 0 and c.max() <= 0xFFFF):
+            raise ValueError(f'{name} coordinates must be 0..65535, got {c.min()}..{c.max()}')
     out = np.empty(n, dtype=EVENT_DTYPE)
     out['x'] = xs
     out['y'] = ys

@@ -35,9 +35,19 @@ class Intrinsics:
     cx: float
     cy: float
 
+    def __post_init__(self) -> None:
+        if not (self.fx > 0 and self.fy > 0 and math.isfinite(self.fx + self.fy)):
+            raise ValueError(f'focal lengths must be finite and > 0, got {self.fx}, {self.fy}')
+        if not math.isfinite(self.cx + self.cy):
+            raise ValueError(f'principal point must be finite, got {self.cx}, {self.cy}')
+
     @classmethod
     def from_fov(cls, width: int, height: int, hfov_deg: float) -> Intrinsics:
         """Square pixels, principal point at the centre, horizontal field of view given."""
+        if width <= 0 or height <= 0:
+            raise ValueError(f'sensor size must be > 0 pixels, got {width} x {height}')
+        if not 0 < hfov_deg < 180:
+            raise ValueError(f'field of view must be in (0, 180) degrees, got {hfov_deg}')
         f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
         return cls(f, f, width / 2.0, height / 2.0)
 
@@ -93,6 +103,13 @@ class DecoderConfig:
     intrinsics: Intrinsics | None = None
 
     def __post_init__(self) -> None:
+        from evlc_ros.events.evt3 import MAX_COORD
+
+        if not (0 < self.width <= MAX_COORD and 0 < self.height <= MAX_COORD):
+            raise ValueError(f'sensor size must be 1 .. {MAX_COORD} pixels a side (EVT 3.0), '
+                             f'got {self.width} x {self.height}')  # fmt: skip
+        if not (self.gate_px > 0 and math.isfinite(self.gate_px)):
+            raise ValueError(f'gate must be > 0 pixels, got {self.gate_px}')
         if not 0.05 <= self.tolerance < 0.5:
             raise ValueError('tolerance must be 0.05 .. 0.5 periods')
         if self.base_period_us < 10:

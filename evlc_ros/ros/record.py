@@ -138,13 +138,34 @@ def record(
     ros_args: list[str] | None = None,
 ) -> int:
     """Record until Ctrl-C / SIGTERM, ``duration_s`` or ``max_messages``; return exit status."""
+    if (duration_s is not None and not duration_s > 0) or (
+        max_messages is not None and max_messages < 1
+    ):
+        print('evlc-record: error: --duration must be > 0 and --max-messages >= 1',
+              file=sys.stderr)  # fmt: skip
+        return 2
+    # ROS arguments and topic names first: a bad one leaves no empty bag behind.
+    try:
+        rclpy.init(args=ros_args)
+    except RuntimeError as exc:  # rclpy's UnknownROSArgsError
+        print(f'evlc-record: error: not ROS arguments: {exc}', file=sys.stderr)
+        return 2
+    node = Node('evlc_record', start_parameter_services=False)
+    try:
+        for t in topics:
+            node.resolve_topic_name(t)
+    except RuntimeError as exc:  # rclpy's RCLError: not a valid topic name
+        print(f'evlc-record: error: topic {t!r}: {exc}', file=sys.stderr)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return 2
     try:
         bag = BagRecorder(out, storage)
     except BagFileError as exc:
         print(f'evlc-record: error: {exc}', file=sys.stderr)
+        node.destroy_node()
+        rclpy.try_shutdown()
         return 2
-    rclpy.init(args=ros_args)
-    node = Node('evlc_record', start_parameter_services=False)
     rec = Recorder(node, topics, bag)
     start = time.monotonic()
     status = 0
