@@ -190,7 +190,7 @@ def _convert(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if out.resolve() == src.path.resolve():
         raise evio.FormatError('input and output are the same file')
-    out_fmt = evio.detect_format(out)
+    out_fmt = evio.output_format(out)
     it = iter(chunks)
     first = next(it, None)  # reading the first chunk settles the geometry
     width = src.width or args.width

@@ -53,6 +53,23 @@ def detect_format(path: str | Path) -> str:
     raise FormatError(f'{p}: unknown format (use .raw, .npz, .npy, .csv or a rosbag2 folder)')
 
 
+def output_format(path: str | Path) -> str:
+    """The format to write ``path`` in, as :func:`detect_format` gives it for a new path.
+
+    Except that a new path is a bag folder only when named without a suffix (or ``.mcap`` /
+    ``.db3``), so ``out.txt`` is an error rather than a folder of that name.
+
+    Raises:
+        FormatError: For a suffix no writer has.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in FILE_FORMATS and suffix not in ('', '.mcap', '.db3') and not p.is_dir():
+        raise FormatError(f'{p}: unknown output format {suffix!r} (use .raw, .npz, .npy, .csv, '
+                          'or a rosbag2 folder name without a suffix, .mcap or .db3)')  # fmt: skip
+    return detect_format(p)
+
+
 @dataclass
 class Chunk:
     """The next events of a recording."""
@@ -433,7 +450,7 @@ def open_sink(
             sensor size that is not given (``.raw`` and bags).
     """
     p = Path(path)
-    fmt = fmt or detect_format(p)
+    fmt = fmt or output_format(p)
     if fmt in ('raw', 'bag') and not (width and height):
         raise FormatError(f'{p}: sensor size unknown; give --width and --height for {fmt} output')
     if fmt == 'raw':

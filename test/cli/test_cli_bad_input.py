@@ -73,6 +73,7 @@ def test_events(tmp_path: Path, good: Path, capsys: pytest.CaptureFixture[str]) 
         (['render', str(good), gif, '--scale', '100000'], '--scale 1..16'),
         (['render', str(neg), str(tmp_path / 'o.png')], 'coordinates must be 0..65535'),
         (['info', str(tmp_path / 'none.npz')], 'no such file'),
+        (['convert', str(good), str(tmp_path / 'out.txt')], "unknown output format '.txt'"),
     ]
     for argv, why in cases:
         assert _status(events.main, argv) == 2, argv
