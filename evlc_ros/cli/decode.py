@@ -37,10 +37,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--fx', type=float, help='focal length in pixels (overrides --hfov)')
     p.add_argument('--cx', type=float, help='principal point column (with --fx)')
     p.add_argument('--topic', help='bag topic (default: the only EventPacket topic)')
-    p.add_argument('--width', type=int, help='sensor width when the file does not say')
-    p.add_argument('--height', type=int, help='sensor height when the file does not say')
+    p.add_argument('--width', type=_size, help='sensor width when the file does not say')
+    p.add_argument('--height', type=_size, help='sensor height when the file does not say')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     return p
+
+
+def _size(text: str) -> int:
+    value = int(text)
+    if value < 1:  # 0 would read as "not given" and fall back to 1280 x 720 unsaid
+        raise argparse.ArgumentTypeError(f'{text!r}: a sensor size is at least 1 pixel')
+    return value
 
 
 def _write(out: TextIO, frames: list[Any]) -> int:

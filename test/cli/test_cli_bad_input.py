@@ -54,6 +54,7 @@ def test_decode(tmp_path: Path, good: Path, capsys: pytest.CaptureFixture[str]) 
         ([str(good), '--fx', 'nan'], 'focal lengths'),
         ([str(good), '--gate', '0'], 'gate'),
         ([str(good), '--width', '-5', '--height', '4'], 'sensor size'),
+        ([str(good), '--width', '0', '--height', '4'], 'a sensor size is at least 1 pixel'),
         ([str(good), '--width', '99999999', '--height', '99999999'], 'sensor size'),
         ([str(good), '--out', str(tmp_path / 'no' / 'x.jsonl')], 'cannot write'),
     ]
