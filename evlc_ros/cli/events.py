@@ -398,10 +398,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``evlc-events``; return the exit status (0 ok, 2 bad input or usage)."""
     args_list = sys.argv[1:] if argv is None else list(argv)
-    if args_list[:1] == ['simulate']:
-        from evlc_ros.events.sim.cli import simulate_main
+    if 'simulate' in args_list:
+        k = args_list.index('simulate')
+        if all(a.startswith('-') for a in args_list[:k]):  # global options only before it
+            from evlc_ros.events.sim.cli import simulate_main
 
-        return simulate_main(args_list[1:])
+            quiet = [] if {'-q', '--quiet'}.isdisjoint(args_list[:k]) else ['--no-progress']
+            return simulate_main([*args_list[k + 1 :], *quiet])
     parser = build_parser()
     try:
         args = parser.parse_args(args_list)

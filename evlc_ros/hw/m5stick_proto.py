@@ -143,6 +143,9 @@ class LineReader:
         out = []
         while b'\n' in self._buf:
             line, self._buf = self._buf.split(b'\n', 1)
+            if len(line) > MAX_LINE:  # too long for any message, however it arrived
+                self.stats['garbage_lines'] += 1
+                continue
             try:
                 msg = parse_line(line)
             except ProtocolError:

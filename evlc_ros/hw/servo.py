@@ -178,8 +178,12 @@ class ServoLink(SerialLink):
             return False
         reply = self._exchange(proto.HELLO)
         if reply is None:
+            lost = self._port is None  # the port failed under the HELLO: _lost set the wait
             self.close()
-            self._failed(f'{self.url}: no answer to HELLO ({self.last_error})')
+            if lost:
+                self.stats['open_failures'] += 1
+            else:
+                self._failed(f'{self.url}: no answer to HELLO ({self.last_error})')
             return False
         try:
             info = proto.parse_info(reply)

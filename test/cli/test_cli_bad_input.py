@@ -75,6 +75,7 @@ def test_events(tmp_path: Path, good: Path, capsys: pytest.CaptureFixture[str]) 
         (['render', str(neg), str(tmp_path / 'o.png')], 'coordinates must be 0..65535'),
         (['info', str(tmp_path / 'none.npz')], 'no such file'),
         (['convert', str(good), str(tmp_path / 'out.txt')], "unknown output format '.txt'"),
+        (['-q', 'simulate'], 'the following arguments are required: scene, out'),
     ]
     for argv, why in cases:
         assert _status(events.main, argv) == 2, argv

@@ -184,3 +184,19 @@ def test_on_play_tells_of_every_change_of_what_the_leds_play(tmp_path: Path) -> 
     finally:
         link.close()
         stick.unplug()
+
+
+def test_a_line_longer_than_any_message_is_noise_however_it_arrives() -> None:
+    from collections import Counter
+
+    from evlc_ros.hw.m5stick_proto import ACK, MAX_LINE, LineReader, Message
+
+    good = Message(7, ACK, ('7',)).encode()
+    long_line = b'$1,TX,' + b'A' * (MAX_LINE + 400) + b'*00\n'
+    for pieces in ([long_line + good], [long_line[:700], long_line[700:] + good]):
+        stats: Counter[str] = Counter()
+        reader = LineReader(stats)
+        got = [m for p in pieces for m in reader.feed(p)]
+        assert [m.seq for m in got] == [7]  # the message after it is not lost
+        assert stats['garbage_lines'] == 1
+        assert stats['bad_lines'] == 0
