@@ -134,6 +134,14 @@ def _number(text: str, what: str) -> float:
     return value
 
 
+def _angle(text: str, what: str) -> float:
+    """A reported angle: a device claiming one far outside the travel is not believed."""
+    value = _number(text, what)
+    if not MIN_DEG - 1.0 <= value <= MAX_DEG + 1.0:
+        raise ProtocolError(f'{what} {value:g} outside {MIN_DEG:g}..{MAX_DEG:g} degrees')
+    return value
+
+
 def _flag(text: str, what: str) -> bool:
     if text not in ('0', '1'):
         raise ProtocolError(f'bad {what} {text[:20]!r}')
@@ -233,8 +241,8 @@ def parse_pos(msg: Message) -> Position:
     """
     if msg.verb != POS or len(msg.args) != 3:
         raise ProtocolError(f'bad POS {msg.args!r}')
-    return Position(_number(msg.args[0], 'angle'), _flag(msg.args[1], 'moving flag'),
-                    _number(msg.args[2], 'target'))  # fmt: skip
+    return Position(_angle(msg.args[0], 'angle'), _flag(msg.args[1], 'moving flag'),
+                    _angle(msg.args[2], 'target'))  # fmt: skip
 
 
 def parse_done(msg: Message) -> Done:
@@ -245,4 +253,4 @@ def parse_done(msg: Message) -> Done:
     """
     if msg.verb != DONE or len(msg.args) != 2 or not msg.args[1].isdigit():
         raise ProtocolError(f'bad DONE {msg.args!r}')
-    return Done(_number(msg.args[0], 'angle'), int(msg.args[1]))
+    return Done(_angle(msg.args[0], 'angle'), int(msg.args[1]))

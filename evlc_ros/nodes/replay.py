@@ -17,8 +17,10 @@ import threading
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -84,8 +86,10 @@ class ReplayNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('replay', **kwargs)
-        self._params = ParamBinding(self, ReplayConfig, self._on_change)
+        self._params = ParamBinding(self, ReplayConfig, self._on_change, self._check)
         self._pubs: dict[str, Publisher] = {}
+        self._types: dict[str, str] = {}  # each publisher's message type
+        self._skipped = 0  # topics that cannot be published here
         self._clock_pub = self.create_publisher(Clock, '/clock', CLOCK_QOS)
         self._counts: Counter[str] = Counter()
         self._total = 0
@@ -100,6 +104,14 @@ class ReplayNode(Node):
         self.create_service(Trigger, '~/step', self._on_step)
         self._diag = Diagnostics(self, self._report)
         self._start(self._params.config)
+
+    def _check(self, cfg: ReplayConfig) -> None:
+        """A new bag must open before it replaces the one playing (which then plays on)."""
+        if cfg.bag and self._bag is not None and Path(cfg.bag) != self._bag.path:
+            try:
+                BagMessages(cfg.bag, [t for t in cfg.topics if t]).close()
+            except BagFileError as exc:
+                raise ValueError(str(exc)) from None
 
     def _on_change(self, old: ReplayConfig, new: ReplayConfig) -> None:
         if new.bag != old.bag or self._state in ('error', 'finished'):
@@ -120,14 +132,24 @@ class ReplayNode(Node):
             self._fail(str(exc))
             return None
         for t in bag.topics:
-            if t.name in self._pubs:
+            old = self._pubs.get(t.name)
+            if old is not None and self._types.get(t.name) == t.msgtype:
                 continue
+            if old is not None:  # the same name with another type: a publisher of that type
+                self.destroy_publisher(old)
+                del self._pubs[t.name]
             try:
                 cls = message_class(t.msgtype)
+                self._pubs[t.name] = self.create_publisher(cls, t.name, qos_of(t))
             except (ImportError, AttributeError, ValueError):
                 self.get_logger().warning(f'{t.name}: type {t.msgtype} unknown here, skipped')
+                self._skipped += 1
                 continue
-            self._pubs[t.name] = self.create_publisher(cls, t.name, qos_of(t))
+            except NameValidationException as exc:
+                self.get_logger().warning(f'{t.name!r}: not a ROS topic name, skipped ({exc})')
+                self._skipped += 1
+                continue
+            self._types[t.name] = t.msgtype
         self._total = sum(t.count for t in bag.topics if t.name in self._pubs)
         self._bag = bag
         return bag
@@ -193,6 +215,7 @@ class ReplayNode(Node):
             while True:
                 pacer = self._pacer = Pacer(cfg.rate, sleep=stop.wait)
                 next_tick: int | None = None
+                played = False
                 for topic, t_ns, data in self._messages(bag):
                     if cfg.clock:
                         next_tick = t_ns if next_tick is None else next_tick
@@ -204,7 +227,11 @@ class ReplayNode(Node):
                     if stop.is_set():
                         return
                     self._publish(topic, t_ns, data)
+                    played = True
                 if not cfg.loop or stop.is_set():
+                    break
+                if not played:  # looping a bag with nothing to play would spin a core
+                    self.get_logger().warning('nothing in the bag to play: not looping')
                     break
             self._state = 'finished'
             self.get_logger().info(f'end of bag: {sum(self._counts.values())} messages played')
@@ -239,6 +266,7 @@ class ReplayNode(Node):
             'state': self._state,
             'played': played,
             'total': self._total,
+            'skipped_topics': self._skipped,
             'position_ns': self._position_ns,
             'subscribers': min(
                 (p.get_subscription_count() for p in self._pubs.values()), default=0

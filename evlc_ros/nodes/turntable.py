@@ -179,9 +179,14 @@ class TurntableNode(Node):
             self._send(self._turn)
 
     def _on_step(self, msg: Step) -> None:
+        try:
+            sense_ns = Time.from_msg(msg.sense).nanoseconds
+        except ValueError as exc:  # a negative time: no step of ours (it would end the node)
+            self._stats['bad_steps'] += 1
+            self.get_logger().warning(f'/step {msg.episode}/{msg.step} refused: {exc}')
+            return
         self._stepped = True
         self._stats['steps'] += 1
-        sense_ns = Time.from_msg(msg.sense).nanoseconds
         if msg.step == 0:
             # An episode's start: the world placed the turntable; a pending command belongs
             # to the last episode.

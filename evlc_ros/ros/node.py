@@ -8,6 +8,7 @@ from typing import Any, cast
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
@@ -34,7 +35,8 @@ def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
         # that is a normal stop; anything else is not.
         if rclpy.ok():
             raise
-    except ValueError as exc:  # a parameter refused at start-up
+    except (ValueError, ParameterException) as exc:  # a parameter refused at start-up
+        # (rclpy's range check raises InvalidParameterValueException, not a ValueError)
         print(f'{getattr(make, "__name__", "node")}: {exc}', flush=True)
         return 1
     finally:

@@ -103,6 +103,20 @@ def test_device_side_limits_refuse_bad_angles(arg: str) -> None:
     assert proto.parse_move(proto.Message(1, proto.MOVE, ('0',))) == 0.0
 
 
+@pytest.mark.parametrize(
+    ('pos', 'done'), [(('-500', '0', '90'), ('-500', '3')), (('90', '0', '1e300'), ('1e300', '3'))]
+)
+def test_reports_of_angles_no_servo_can_reach_are_refused(
+    pos: tuple[str, str, str], done: tuple[str, str]
+) -> None:
+    # they would reach joint_states and the settle-time estimate as they are
+    with pytest.raises(proto.ProtocolError, match=r'outside 0\.\.180'):
+        proto.parse_pos(proto.Message(1, proto.POS, pos))
+    with pytest.raises(proto.ProtocolError, match=r'outside 0\.\.180'):
+        proto.parse_done(proto.Message(1, proto.DONE, done))
+    assert proto.parse_done(proto.Message(1, proto.DONE, ('180.5', '3'))).deg == 180.5
+
+
 def test_speed_limit_refuses_bad_speeds() -> None:
     for arg in ('0', '-5', '300.01', 'nan'):
         with pytest.raises(proto.ProtocolError):

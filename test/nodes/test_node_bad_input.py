@@ -101,3 +101,103 @@ def test_landmark_images_opencv_cannot_take_and_bad_camera_info(rclpy_context: A
         assert node._stats['frames'] == 2
     finally:
         node.destroy_node()
+
+
+def _bag(path: Any, topics: dict[str, str], n: int = 3) -> Any:
+    from evlc_ros.hw.bagfile import BagRecorder
+    from evlc_ros.msgdefs import typestore
+
+    store = typestore()
+    rec = BagRecorder(path, 'sqlite3')
+    for k, (topic, msgtype) in enumerate(topics.items()):
+        rec.add_topic(topic, msgtype)
+        cls = store.types[msgtype]
+        for i in range(n):
+            msg = cls(data='x') if msgtype.endswith('String') else cls(data=i)
+            rec.write(topic, 10**9 * (1 + k) + i * 1000, bytes(store.serialize_cdr(msg, msgtype)))
+    rec.close()
+    return path
+
+
+def test_replay_bags_it_cannot_publish_or_play(rclpy_context: Any, tmp_path: Any) -> None:
+    import time
+
+    from rclpy.parameter import Parameter
+
+    from evlc_ros.nodes.replay import ReplayNode
+
+    names = _bag(tmp_path / 'names', {'/bad-name': 'std_msgs/msg/Int32',
+                                      '/good': 'std_msgs/msg/Int32'})  # fmt: skip
+    node = ReplayNode(context=rclpy_context, parameter_overrides=[
+        Parameter('bag', value=str(names)), Parameter('rate', value=0.0)])  # fmt: skip
+    try:
+        assert set(node._pubs) == {'/good'}  # the illegal name skipped, not the node ended
+        assert node._skipped == 1
+        for _ in range(100):
+            if node._state == 'finished':
+                break
+            time.sleep(0.02)
+        assert node._counts['/good'] == 3
+        # a missing bag is refused as a parameter: the bag in use stays open
+        res = node.set_parameters([Parameter('bag', value=str(tmp_path / 'none'))])
+        assert not res[0].successful
+        assert 'no such bag' in res[0].reason
+        assert node._bag is not None
+        assert node._bag.path == names
+        # the same topic name with another type gets a publisher of that type
+        other = _bag(tmp_path / 'other', {'/good': 'std_msgs/msg/String'})
+        assert node.set_parameters([Parameter('bag', value=str(other))])[0].successful
+        assert node._types['/good'] == 'std_msgs/msg/String'
+        assert node._pubs['/good'].msg_type.__name__ == 'String'
+    finally:
+        node.destroy_node()
+
+
+def test_replay_loop_of_nothing_does_not_spin(rclpy_context: Any, tmp_path: Any) -> None:
+    import time
+
+    from rclpy.parameter import Parameter
+
+    from evlc_ros.nodes.replay import ReplayNode
+
+    empty = _bag(tmp_path / 'empty', {'/good': 'std_msgs/msg/Int32'}, n=0)
+    node = ReplayNode(context=rclpy_context, parameter_overrides=[
+        Parameter('bag', value=str(empty)), Parameter('loop', value=True)])  # fmt: skip
+    try:
+        for _ in range(100):
+            if node._state == 'finished':
+                break
+            time.sleep(0.02)
+        assert node._state == 'finished'
+    finally:
+        node.destroy_node()
+
+
+def test_turntable_a_step_with_a_negative_time(rclpy_context: Any) -> None:
+    from evlc_msgs.msg import Step
+
+    from evlc_ros.nodes.turntable import TurntableNode
+
+    node = TurntableNode(context=rclpy_context)
+    try:
+        step = Step()
+        step.sense.sec = -5
+        step.step = 1
+        node._on_step(step)  # before: ValueError, and the node ended
+        assert node._stats['bad_steps'] == 1
+        assert node._stats['steps'] == 0
+    finally:
+        node.destroy_node()
+
+
+def test_a_parameter_out_of_its_range_at_start_up_is_one_line(ros_domain: int) -> None:
+    import subprocess
+    import sys
+
+    run = subprocess.run(
+        [sys.executable, '-m', 'evlc_ros.nodes.turntable', '--ros-args', '-p', 'rate_hz:=-3.0'],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert run.returncode == 1, run.stdout + run.stderr
+    assert 'rate_hz' in run.stdout
+    assert 'Traceback' not in run.stdout + run.stderr  # before: rclpy's exception, in full
