@@ -14,6 +14,8 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass
 
+from evlc_ros.link.frame import MAX_FRAME_BYTES
+
 PROTO_VERSION = 1
 BAUD = 115200
 MAX_LINE = 1024
@@ -110,12 +112,23 @@ def parse_tx(msg: Message) -> tuple[bytes, int, int]:
     """
     if msg.verb != TX or len(msg.args) != 3:
         raise ProtocolError('TX needs period_us, pulse_us and the frame')
-    try:
-        period, pulse, frame = int(msg.args[0]), int(msg.args[1]), bytes.fromhex(msg.args[2])
-    except ValueError as exc:
-        raise ProtocolError(f'bad TX arguments: {exc}') from None
+    # As strict as the firmware's evlc::parse_tx: digits and hex only (int() would take ' 1',
+    # '+1' and '1_0', bytes.fromhex spaces).
+    digits, hexes = '0123456789', '0123456789abcdefABCDEF'
+    period_s, pulse_s, frame_s = msg.args
+    if not (
+        0 < len(period_s) <= 7
+        and 0 < len(pulse_s) <= 7
+        and set(period_s + pulse_s) <= set(digits)
+        and set(frame_s) <= set(hexes)
+        and len(frame_s) % 2 == 0
+    ):
+        raise ProtocolError(f'bad TX arguments {msg.args!r}'[:80])
+    period, pulse, frame = int(period_s), int(pulse_s), bytes.fromhex(frame_s)
     if not 10 <= period <= 1_000_000 or not 1 <= pulse < 2 * period or not frame:
         raise ProtocolError(f'TX timing or frame out of range: {period} us, {pulse} us')
+    if len(frame) > MAX_FRAME_BYTES:  # the stick has room for no more
+        raise ProtocolError(f'TX frame of {len(frame)} bytes, at most {MAX_FRAME_BYTES}')
     return frame, period, pulse
 
 

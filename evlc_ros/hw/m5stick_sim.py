@@ -125,16 +125,16 @@ class SimM5Stick(PtyDevice):
             self.stats['garbage_lines'] += 1
             return
         self.log.append(msg)
-        with self._lock:
-            self._last_rx = self._clock()
         reply = proto.Message(msg.seq, proto.ACK, (str(msg.seq),))
         if msg.verb == proto.TX:
             try:
                 frame, period, pulse = proto.parse_tx(msg)
             except proto.ProtocolError as exc:
+                # refused: not a sign of a working host (as the firmware: the watchdog runs on)
                 self._reply(proto.Message(msg.seq, proto.NAK, (str(msg.seq), str(exc)[:40])))
                 return
             with self._lock:
+                self._last_rx = self._clock()
                 self._playing = Playing(frame, period, pulse, self._clock())
             self.stats['frames'] += 1
             self._played()
@@ -149,6 +149,8 @@ class SimM5Stick(PtyDevice):
         elif msg.verb != proto.HB:
             self._reply(proto.Message(msg.seq, proto.NAK, (str(msg.seq), 'unknown verb')))
             return
+        with self._lock:
+            self._last_rx = self._clock()
         if self._drop_acks > 0:
             self._drop_acks -= 1
             self.stats['acks_dropped'] += 1

@@ -18,7 +18,15 @@ import numpy.typing as npt
 
 from evlc_ros.events.types import EVENT_DTYPE, EventArray, as_events
 from evlc_ros.link import kernel
-from evlc_ros.link.frame import FrameError, FrameFormat, Reason, ReplayWindow, frame_length, unpack
+from evlc_ros.link.frame import (
+    MAX_FRAME_BYTES,
+    FrameError,
+    FrameFormat,
+    Reason,
+    ReplayWindow,
+    frame_length,
+    unpack,
+)
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
 from evlc_ros.swing.layout import SwingMessage
 
@@ -231,7 +239,7 @@ class LinkDecoder:
         self._merge_us = c.merge_us if c.merge_us is not None else 2.0 * c.base_period_us
         self._out_i = np.zeros((kernel.MAX_OUT, kernel.NO_I), np.int64)
         self._out_f = np.zeros((kernel.MAX_OUT, kernel.NO_F), np.float64)
-        self._out_b = np.zeros((kernel.MAX_OUT, kernel.MAX_FRAME_BYTES), np.uint8)
+        self._out_b = np.zeros((kernel.MAX_OUT, MAX_FRAME_BYTES), np.uint8)
         self._replay = ReplayWindow(c.replay_window)
         self._evt3: Any = None
         self.rejected: Counter[str] = Counter()

@@ -34,6 +34,9 @@ MAC_BYTES = 4
 CRC_BYTES = 4
 SWING_BYTES = 4
 MAX_DATA_BYTES = 255
+#: A buffer for one frame (the decoder's per track, the M5Stick firmware's kMaxFrameBytes): the
+#: longest frame, 2-byte IDs with Swing, 255 data bytes and a MAC, is 273 bytes.
+MAX_FRAME_BYTES = 320
 
 _FLAG_SWING = 0x1
 _FLAG_BYTES = 0x2

@@ -53,6 +53,7 @@ from numba.extending import intrinsic
 
 # numba freezes these at compile time; its cache is keyed to this file, so a change of the line
 # code's constants needs a touch of this file (or a cleared __pycache__).
+from evlc_ros.link.frame import MAX_FRAME_BYTES
 from evlc_ros.link.linecode import MAX_UNITS, SYMBOL_OFFSET_UNITS, SYNC_UNITS
 
 cgutils: Any = _cgutils  # untyped: mypy would refuse its calls
@@ -82,7 +83,6 @@ BLOB_DENSITY = 4.0
 BLOB_SEED = 8
 MAX_BURSTS = 1 << 16
 MAX_TRACKS = 4096
-MAX_FRAME_BYTES = 320
 MAX_OUT = 4096
 
 # Burst ring columns (int64): first time, event count, sequence number, the previous onset of

@@ -77,27 +77,21 @@ static void reply(uint32_t seq, const char* verb, const char* args) {
 static void handle(char* line) {
   evlc::SerialMessage msg;
   if (!evlc::parse_message(line, &msg)) return;  // banners, noise, bad checksums
-  g_last_rx_ms = millis();
   char seq[8];
   snprintf(seq, sizeof seq, "%u", unsigned(msg.seq));
   if (!strcmp(msg.verb, "TX")) {
-    unsigned period = 0, pulse = 0;
-    char hex[700];
-    if (sscanf(msg.args, "%u,%u,%699s", &period, &pulse, hex) != 3 || period < 10 ||
-        pulse < 1 || pulse >= 2 * period) {
+    // The host's rules (evlc::parse_tx): a refused TX is NAKed and, like any refused
+    // command, does not count as the host being alive (a host stuck on NAKs goes dark).
+    uint8_t frame[evlc::kMaxFrameBytes];
+    uint32_t period = 0, pulse = 0;
+    const size_t n = evlc::parse_tx(msg.args, frame, sizeof frame, &period, &pulse);
+    if (!n) {
       char why[40];
       snprintf(why, sizeof why, "%s,bad TX", seq);
       reply(msg.seq, "NAK", why);
       return;
     }
-    uint8_t frame[evlc::kMaxFrameBytes];
-    const size_t n = evlc::unhex(hex, strlen(hex), frame, sizeof frame);
-    if (!n) {
-      char why[40];
-      snprintf(why, sizeof why, "%s,bad frame", seq);
-      reply(msg.seq, "NAK", why);
-      return;
-    }
+    g_last_rx_ms = millis();
     noInterrupts();
     if (g_playing && g_player) {  // the timer switches at the current frame's next rise
       memcpy(g_pending, frame, n);
@@ -136,6 +130,7 @@ static void handle(char* line) {
     reply(msg.seq, "NAK", why);
     return;
   }
+  g_last_rx_ms = millis();
   reply(msg.seq, "ACK", seq);
 }
 
@@ -164,6 +159,7 @@ void loop() {
   }
   if (g_playing && millis() - g_last_rx_ms > kHeartbeatTimeoutMs) {
     g_playing = false;  // the host went silent: dark, so a stale state is never sent
+    g_has_pending = false;  // nor a stale frame, at the next TX's first rising edge
     set_leds(false);
   }
 }

@@ -90,3 +90,42 @@ def test_firmware_serial_parser_agrees_with_the_host(tmp_path: Path) -> None:
             msg.seq, proto.ACK, (str(msg.seq),)
         )
     assert replies[len(msgs) :] == ['none', 'none', 'none']
+
+
+def test_firmware_takes_the_tx_arguments_the_host_takes(tmp_path: Path) -> None:
+    # The sketch parses a TX with evlc::parse_tx; the simulated stick with parse_tx of
+    # m5stick_proto. Both must refuse the same lines: sscanf's %u took -1 as 4294967295
+    # and ignored junk after the frame.
+    from evlc_ros.hw import m5stick_proto as proto
+
+    gxx = shutil.which('g++')
+    assert gxx
+    binary = tmp_path / 'serial'
+    subprocess.run(
+        [gxx, '-std=c++17', '-O1', '-g', '-Wall', '-Wextra', '-Werror',
+         '-fsanitize=address,undefined', '-fno-sanitize-recover=all', '-o', str(binary),
+         str(SRC / 'evlc_protocol.cpp'), str(SRC / 'serial_main.cpp')],
+        check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    frame = bytes(range(12)).hex()
+    cases = [
+        ('100', '100', frame), ('10', '19', frame), ('1000000', '1', frame),  # accepted
+        ('-1', '100', frame), ('4294967295', '100', frame), ('2147483649', '100', frame),
+        ('9', '5', frame), ('1000001', '5', frame), ('100', '0', frame), ('100', '200', frame),
+        ('100', '100', frame + ' zz'), ('100', '100', frame + 'zz'), ('100', '100', frame[:-1]),
+        ('100', '100', ''), ('100', '100', 'ab' * 400), (' 100', '100', frame),
+        ('+100', '100', frame), ('1e2', '100', frame),
+    ]  # fmt: skip
+    msgs = [proto.Message(k + 1, proto.TX, args) for k, args in enumerate(cases)]
+    stdin = b''.join(m.encode() for m in msgs)
+    out = subprocess.run([str(binary)], input=stdin, capture_output=True, check=True)
+    replies = out.stdout.decode().splitlines()
+    assert len(replies) == len(msgs)
+    for msg, reply in zip(msgs, replies, strict=True):
+        try:
+            proto.parse_tx(msg)
+            want = proto.Message(msg.seq, proto.ACK, (str(msg.seq),))
+        except proto.ProtocolError:
+            want = proto.Message(msg.seq, proto.NAK, (str(msg.seq), 'bad TX'))
+        assert proto.parse_line(reply.encode()) == want, msg.args
+    assert sum(r.count(',ACK,') for r in replies) == 3

@@ -164,6 +164,18 @@ def test_host_silence_turns_the_leds_off(stick: SimM5Stick) -> None:
     link.close()
 
 
+def test_a_host_sending_only_refused_commands_goes_dark_too(stick: SimM5Stick) -> None:
+    link = M5StickLink(str(stick.path))
+    assert link.transmit(FRAME, 100, 100)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 0.8 and stick.playing is not None:
+        assert not link.command(proto.TX, '5', '1', FRAME.hex())  # refused: period < 10
+        time.sleep(0.02)
+    assert stick.playing is None  # the NAKs did not keep the last frame lit
+    assert stick.stats['heartbeat_timeouts'] == 1
+    link.close()
+
+
 def test_on_play_tells_of_every_change_of_what_the_leds_play(tmp_path: Path) -> None:
     # The lockstep world's barrier sleeps until this fires, instead of polling the stick.
     calls: list[object] = []

@@ -244,4 +244,34 @@ size_t unhex(const char* text, size_t text_len, uint8_t* out, size_t cap) {
   return text_len / 2;
 }
 
+// A decimal field up to the next ',' (at most 7 digits: nothing valid is longer); advances *p
+// past the comma. No sign, no spaces: "-1" is refused, not read as 4294967295.
+static bool decimal_field(const char** p, uint32_t* out) {
+  uint32_t v = 0;
+  size_t digits = 0;
+  const char* s = *p;
+  for (; *s >= '0' && *s <= '9'; ++s) {
+    if (++digits > 7) return false;
+    v = v * 10 + uint32_t(*s - '0');
+  }
+  if (!digits || *s != ',') return false;
+  *p = s + 1;
+  *out = v;
+  return true;
+}
+
+size_t parse_tx(const char* args, uint8_t* frame, size_t cap, uint32_t* period_us,
+                uint32_t* pulse_us) {
+  if (!args) return 0;
+  const char* p = args;
+  uint32_t period = 0, pulse = 0;
+  if (!decimal_field(&p, &period) || !decimal_field(&p, &pulse)) return 0;
+  if (period < 10 || period > 1000000 || pulse < 1 || pulse >= 2 * period) return 0;
+  const size_t n = unhex(p, std::strlen(p), frame, cap);  // the rest of the line, all of it
+  if (!n) return 0;
+  *period_us = period;
+  *pulse_us = pulse;
+  return n;
+}
+
 }  // namespace evlc

@@ -89,4 +89,11 @@ size_t format_message(uint32_t seq, const char* verb, const char* args, char* ou
 // Hex text to bytes; returns the byte count, or 0 on a bad digit or overflow.
 size_t unhex(const char* text, size_t text_len, uint8_t* out, size_t cap);
 
+// The arguments of a TX, "<period_us>,<pulse_us>,<frame hex>", by the host's rules
+// (m5stick_proto.parse_tx): decimal digits only, 10 <= period <= 1000000, 1 <= pulse <
+// 2 * period, a non-empty frame of whole bytes that fits cap, nothing after it. Returns the
+// frame's length, or 0 when the arguments are refused.
+size_t parse_tx(const char* args, uint8_t* frame, size_t cap, uint32_t* period_us,
+                uint32_t* pulse_us);
+
 }  // namespace evlc
