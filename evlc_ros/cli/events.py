@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from evlc_ros.events import bag as bagio
 from evlc_ros.events import io as evio
-from evlc_ros.events.evt3 import MAX_COORD, Evt3Error
+from evlc_ros.events.evt3 import MAX_COORD, Evt3Error, sensor_size_fits
 from evlc_ros.events.rawfile import RawFileError
 
 #: Bin width for the peak event rate.
@@ -299,7 +299,7 @@ def _render(args: argparse.Namespace) -> int:
             if frames is None:
                 w = int(src.width or int(ev['x'].max()) + 1)
                 h = int(src.height or int(ev['y'].max()) + 1)
-                if w > MAX_COORD or h > MAX_COORD:
+                if not sensor_size_fits(w, h):
                     raise ValueError(f'events up to x {w - 1}, y {h - 1}: beyond any sensor '
                                      f'(EVT 3.0 addresses 0..{MAX_COORD - 1})')  # fmt: skip
                 frames = _Frames(w, h, args.scale)

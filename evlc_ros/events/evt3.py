@@ -57,6 +57,12 @@ SUPPORTED_ENCODINGS: Final = ('evt3',)
 #: the bounds while the geometry is unknown).
 MAX_COORD: Final = 2048
 
+
+def sensor_size_fits(width: int, height: int) -> bool:
+    """Whether a sensor of this size can be addressed by EVT 3.0 (1..MAX_COORD a side)."""
+    return 0 < width <= MAX_COORD and 0 < height <= MAX_COORD
+
+
 # Decoder state slots (int64 array so that the numba kernel can save and resume).
 _S_TIME_STATE = 0  # 0: no TIME_HIGH yet, 1: TIME_HIGH seen, 2: time valid (TIME_LOW after it)
 _S_HIGH = 1  # rollovers << 24 | TIME_HIGH << 12
@@ -865,7 +871,7 @@ class Evt3Encoder:
     """
 
     def __init__(self, width: int = 1280, height: int = 720, *, sort: bool = True) -> None:
-        if not (0 < width <= MAX_COORD and 0 < height <= MAX_COORD):
+        if not sensor_size_fits(width, height):
             raise Evt3Error(f'EVT 3.0 holds sensors up to 2048x2048, not {width}x{height}')
         self.width = width
         self.height = height

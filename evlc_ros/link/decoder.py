@@ -111,9 +111,9 @@ class DecoderConfig:
     intrinsics: Intrinsics | None = None
 
     def __post_init__(self) -> None:
-        from evlc_ros.events.evt3 import MAX_COORD
+        from evlc_ros.events.evt3 import MAX_COORD, sensor_size_fits
 
-        if not (0 < self.width <= MAX_COORD and 0 < self.height <= MAX_COORD):
+        if not sensor_size_fits(self.width, self.height):
             raise ValueError(f'sensor size must be 1 .. {MAX_COORD} pixels a side (EVT 3.0), '
                              f'got {self.width} x {self.height}')  # fmt: skip
         if not (self.gate_px > 0 and math.isfinite(self.gate_px)):

@@ -21,7 +21,13 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 
-from evlc_ros.events.evt3 import MAX_COORD, SUPPORTED_ENCODINGS, Evt3Decoder, Evt3Error
+from evlc_ros.events.evt3 import (
+    MAX_COORD,
+    SUPPORTED_ENCODINGS,
+    Evt3Decoder,
+    Evt3Error,
+    sensor_size_fits,
+)
 from evlc_ros.link.decoder import DecodedFrame, DecoderConfig, Intrinsics, LinkDecoder
 from evlc_ros.link.frame import FrameFormat, load_key
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
@@ -161,7 +167,7 @@ class DecoderNode(Node):
 
     # -- data -------------------------------------------------------------------------------
     def _on_info(self, msg: CameraInfo) -> None:
-        if 0 < msg.width <= MAX_COORD and 0 < msg.height <= MAX_COORD:
+        if sensor_size_fits(msg.width, msg.height):
             self._info_size = (int(msg.width), int(msg.height))
         intr = intrinsics_from_camera_info(msg)
         if intr is not None and intr != self._intrinsics:
@@ -242,7 +248,7 @@ class DecoderNode(Node):
                 return self._evt3.width, self._evt3.height
             if self._info_size is not None:
                 return self._info_size
-        if 0 < width <= MAX_COORD and 0 < height <= MAX_COORD:
+        if sensor_size_fits(width, height):
             return width, height
         self._stats['refused_packets'] += 1
         self._error(f'refused packet of sensor size {width} x {height}: EVT 3.0 addresses '

@@ -183,7 +183,7 @@ class TurntableNode(Node):
             sense_ns = Time.from_msg(msg.sense).nanoseconds
         except ValueError as exc:  # a negative time: no step of ours (it would end the node)
             self._stats['bad_steps'] += 1
-            self.get_logger().warning(f'/step {msg.episode}/{msg.step} refused: {exc}')
+            self._warn(f'/step {msg.episode}/{msg.step} refused: {exc}')
             return
         self._stepped = True
         self._stats['steps'] += 1
