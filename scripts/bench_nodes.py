@@ -93,7 +93,8 @@ def cpu_seconds(pid: int) -> float:
 
 
 def run_case(raw: Path, threshold_s: float, size: int, sent: set[tuple[int, int]],
-             domain: int, seconds: float, sink: bool) -> dict[str, Any]:  # fmt: skip
+             domain: int, seconds: float, sink: bool,
+             decoder_cpu: int | None = None) -> dict[str, Any]:  # fmt: skip
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from evlc_msgs.msg import DecodedFrameArray
@@ -133,26 +134,39 @@ def run_case(raw: Path, threshold_s: float, size: int, sent: set[tuple[int, int]
     node.create_subscription(DecodedFrameArray, 'vlc/frames', on_frames, 1000)
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 100)
 
-    def spawn(module: str, params: dict[str, Any]) -> subprocess.Popen[bytes]:
+    def spawn(
+        module: str, params: dict[str, Any], cpus: set[int] | None = None
+    ) -> subprocess.Popen[bytes]:
         cmd = [sys.executable, '-m', module, '--ros-args']
         for key, value in params.items():
             cmd += ['-p', f'{key}:={value}']
+        pin = None if cpus is None else (lambda: os.sched_setaffinity(0, cpus))
         return subprocess.Popen(
-            cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT
-        )
+            cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+            preexec_fn=pin,
+        )  # fmt: skip
+
+    # --decoder-cpu: the decoder process (Fast DDS's threads included) gets that core alone,
+    # the publisher and this process the others: "on one core" taken literally.
+    others = None
+    if decoder_cpu is not None:
+        others = set(range(os.cpu_count() or 1)) - {decoder_cpu} or {decoder_cpu}
+        os.sched_setaffinity(0, others)
 
     procs: dict[str, subprocess.Popen[bytes]] = {}
     deadline = time.monotonic() + 120
     if not sink:
         procs['decoder'] = spawn(
-            'evlc_ros.nodes.decoder', {'base_period_us': PERIOD_US, 'debug_image_rate_hz': 0.0}
+            'evlc_ros.nodes.decoder',
+            {'base_period_us': PERIOD_US, 'debug_image_rate_hz': 0.0},
+            None if decoder_cpu is None else {decoder_cpu},
         )
         while 'decoder' not in status and time.monotonic() < deadline:  # up and running
             ex.spin_once(timeout_sec=0.05)
     procs['event_publisher'] = spawn('evlc_ros.nodes.event_publisher', {
         'backend': 'raw', 'from_file': raw, 'event_message_time_threshold': threshold_s,
         'event_message_size_threshold': size, 'wait_for_subscribers': 1, 'start_delay_s': 1.0,
-    })  # fmt: skip
+    }, others)  # fmt: skip
     cpu0: dict[str, float] = {}
     result: dict[str, Any] = {'threshold_ms': threshold_s * 1e3}
     t_fin = 0.0
@@ -203,8 +217,11 @@ def run_case(raw: Path, threshold_s: float, size: int, sent: set[tuple[int, int]
         result['lat_p95'] = float(np.percentile(plat, 95))
         result['lat_max'] = float(plat.max())
     elif lat.size:
+        # where in the stream the worst frame was (a start-up backlog shows as an early one)
+        worst_at_ms = (frames[int(lat.argmax())][2] - anchor_us) / 1e3
         result.update(lat_p50=float(np.percentile(lat, 50)), lat_p95=float(np.percentile(lat, 95)),
-                      lat_max=float(lat.max()))  # fmt: skip
+                      lat_p99=float(np.percentile(lat, 99)), lat_max=float(lat.max()),
+                      lat_max_at_ms=worst_at_ms)  # fmt: skip
     return result
 
 
@@ -222,6 +239,9 @@ def main() -> int:
                     'latency is then per packet, from its last event')  # fmt: skip
     ap.add_argument('--dds-profile', default=str(DDS_PROFILE),
                     help="Fast DDS XML profile of every process ('': Fast DDS's own)")  # fmt: skip
+    ap.add_argument('--decoder-cpu', type=int,
+                    help='pin the decoder process to this core and everything else to the '
+                    'other cores')  # fmt: skip
     args = ap.parse_args()
     # Before any participant exists: the spawned nodes inherit it (run_case copies os.environ).
     os.environ.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
@@ -243,9 +263,12 @@ def main() -> int:
     )
     print(f'machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}')
     print(f'Fast DDS profile: {args.dds_profile or "(built-in transports)"}')
+    if args.decoder_cpu is not None:
+        print(f'decoder pinned to core {args.decoder_cpu}, the rest to the other cores')
     rows = []
     for k, th in enumerate(float(x) for x in args.thresholds.split(',')):
-        r = run_case(raw, th, args.size_threshold, sent, 60 + k, args.seconds, args.sink)
+        r = run_case(raw, th, args.size_threshold, sent, 60 + k, args.seconds, args.sink,
+                     args.decoder_cpu)  # fmt: skip
         r['mb_s'] = r['bytes'] / args.seconds / 1e6
         rows.append(r)
         line = ' '.join(
@@ -255,11 +278,12 @@ def main() -> int:
     print()
     print(
         '| threshold ms | packets sent / received / lost | publisher MB/s | max late ms | '
-        'frames decoded / sent | latency p50 / p95 / max ms | CPU s/s publisher, decoder |'
+        'frames decoded / sent | latency p50 / p95 / p99 / max ms | CPU s/s publisher, decoder |'
     )
     print('|---|---|---|---|---|---|---|')
     for r in rows:
-        lat = (f'{r["lat_p50"]:.1f} / {r["lat_p95"]:.1f} / {r["lat_max"]:.1f}'
+        p99 = f' / {r["lat_p99"]:.1f}' if 'lat_p99' in r else ''
+        lat = (f'{r["lat_p50"]:.1f} / {r["lat_p95"]:.1f}{p99} / {r["lat_max"]:.1f}'
                if 'lat_p50' in r else '-')  # fmt: skip
         print(
             f'| {r["threshold_ms"]:g} | {r["packets_sent"]} / {r["packets_received"]} / '

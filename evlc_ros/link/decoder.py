@@ -120,8 +120,9 @@ class DecoderConfig:
             raise ValueError(f'gate must be > 0 pixels, got {self.gate_px}')
         if not 0.05 <= self.tolerance < 0.5:
             raise ValueError('tolerance must be 0.05 .. 0.5 periods')
-        if self.base_period_us < 10:
-            raise ValueError('base period must be at least 10 us')
+        if not 10 <= self.base_period_us <= 1_000_000:
+            # the transmitter's range (firmware TX); the kernel's pixel times rely on the bound
+            raise ValueError('base period must be 10 .. 1,000,000 us')
         if self.require_auth and self.key is None:
             raise ValueError('require_auth needs a key')
 
@@ -305,11 +306,16 @@ class LinkDecoder:
             for k in idx.tolist()
         ]  # fmt: skip
 
+    @property
+    def started(self) -> bool:
+        """Whether any ON event has been decoded since the last :meth:`reset`."""
+        return int(self._state.clock[0]) > -(1 << 60)
+
     def flush(self) -> list[DecodedFrame]:
         """End of stream: close the bursts still open and return the frames they complete."""
-        clock = int(self._state.clock[0])
-        if clock < -(1 << 60):
+        if not self.started:
             return []
+        clock = int(self._state.clock[0])
         settle = int(self.config.settle * self.config.base_period_us)
         t_end = clock + self.config.window_us + settle + 2
         return self.feed(np.zeros(0, EVENT_DTYPE), t_end_us=t_end)

@@ -58,6 +58,7 @@ from evlc_ros.link.linecode import MAX_UNITS, SYMBOL_OFFSET_UNITS, SYNC_UNITS
 
 cgutils: Any = _cgutils  # untyped: mypy would refuse its calls
 I64 = npt.NDArray[np.int64]
+I32 = npt.NDArray[np.int32]
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
 
@@ -196,6 +197,17 @@ N_PARAMS = 10
 NEVER = -(1 << 62)
 # Per-pixel state columns (KernelState.pixels).
 PX_LASTOK, PX_ONSET, PX_PREV, PX_ANCHOR, NPX = 0, 1, 2, 3, 4
+# The pixel state is int32 microseconds relative to a base time (``clock[1]``): 16 bytes a
+# pixel instead of 32, so a 1280 x 720 sensor's state is 15 MB, not 29, and a dense stream's
+# random pixels hit the last-level cache instead of DRAM (a loop touching only the pixel state
+# ran 5.8 ns an event with int64, 2.3 with int32). PX_LASTOK holds the time << 3, so relative
+# times stay below PX_REL_LIMIT; when an event reaches it the base moves to PX_KEEP_US before
+# that event and older times become PX_NEVER. The line code's intervals are at most MAX_UNITS
+# base periods (<= 1 s each, DecoderConfig), far inside PX_KEEP_US, so nothing it compares
+# changes.
+PX_REL_LIMIT = 1 << 27
+PX_KEEP_US = 1 << 25
+PX_NEVER = -(1 << 27)
 # How many events ahead the pixel state is prefetched. Background and flicker events hit
 # pixels last touched a second ago, so their state is in DRAM: waiting for each in turn cost
 # most of the kernel's time (measured: 1.4-1.6x faster on the bench streams with it).
@@ -245,11 +257,12 @@ class KernelState:
 
     width: int
     height: int
-    # Per pixel, side by side so that an event touches one cache line: the time of its last
-    # ON event << 3 | its chain state + 2 (2: two valid intervals in a row, 1: one, 0: none,
-    # -1 / -2: this onset a stray, the chain holds), the time of its latest onset (first ON
-    # after a quiet gap), of the onset that one was checked against, and of its last valid one.
-    pixels: I64 = field(init=False)
+    # Per pixel, side by side so that an event touches one cache line, int32 microseconds after
+    # ``clock[1]`` (PX_REL_LIMIT): the time of its last ON event << 3 | its chain state + 2 (2:
+    # two valid intervals in a row, 1: one, 0: none, -1 / -2: this onset a stray, the chain
+    # holds), the time of its latest onset (first ON after a quiet gap), of the onset that one
+    # was checked against, and of its last valid one.
+    pixels: I32 = field(init=False)
     bursts_i: I64 = field(init=False)
     bursts_f: F64 = field(init=False)
     ring: I64 = field(init=False)  # head sequence, tail sequence
@@ -263,7 +276,7 @@ class KernelState:
     pend_t: I64 = field(init=False)
     pend_ptr: I64 = field(init=False)  # head, tail
     counters: I64 = field(init=False)
-    clock: I64 = field(init=False)  # latest event time processed
+    clock: I64 = field(init=False)  # latest event time processed, the pixel state's base time
     reach: I64 = field(init=False)  # largest recent edge footprint (half size, px), its time
     # Per TRACK_CELL cell: start of the current window, off-grid short intervals in it, in the
     # window before.
@@ -272,8 +285,8 @@ class KernelState:
     def __post_init__(self) -> None:
         gw, gh = self.width // BURST_CELL + 1, self.height // BURST_CELL + 1
         tw, th = self.width // TRACK_CELL + 1, self.height // TRACK_CELL + 1
-        self.pixels = np.full((self.height, self.width, NPX), NEVER, np.int64)
-        self.pixels[:, :, PX_LASTOK] = (NEVER >> 3) | 2  # never fired, not periodic
+        self.pixels = np.full((self.height, self.width, NPX), PX_NEVER, np.int32)
+        self.pixels[:, :, PX_LASTOK] = (PX_NEVER << 3) | 2  # never fired, not periodic
         self.bursts_i = np.zeros((MAX_BURSTS, NB_I), np.int64)
         self.bursts_f = np.zeros((MAX_BURSTS, NB_F), np.float64)
         self.ring = np.zeros(2, np.int64)
@@ -289,7 +302,7 @@ class KernelState:
         self.pend_t = np.zeros(PEND_RING, np.int64)
         self.pend_ptr = np.zeros(2, np.int64)
         self.counters = np.zeros(N_COUNTERS, np.int64)
-        self.clock = np.full(1, np.iinfo(np.int64).min // 2, np.int64)
+        self.clock = np.array([np.iinfo(np.int64).min // 2, 0], np.int64)
         self.reach = np.array([0, NEVER], np.int64)
         self.busy = np.zeros((th, tw, 3), np.int64)
         self.busy[:, :, 0] = NEVER
@@ -852,6 +865,34 @@ def _cell_busy(busy: I64, qy: int, qx: int) -> bool:
 
 
 @_kernel('always')
+def _px_time(v: int, base: int) -> int:
+    """Absolute time of a relative pixel-state time (NEVER for PX_NEVER)."""
+    return NEVER if v <= PX_NEVER else v + base
+
+
+@_kernel()
+def _rebase(px: I32, base: int, t: int) -> int:
+    """Move the pixel state's base so that ``t`` is PX_KEEP_US after it; return the new base.
+
+    Times that would fall below PX_NEVER become PX_NEVER (PX_LASTOK keeps its chain bits). Events
+    come in time order, so the base moves back only before the first event, when every time is
+    PX_NEVER (which stays so).
+    """
+    new = t - PX_KEEP_US
+    shift = new - base
+    height, width, _ = px.shape
+    for y in range(height):
+        for x in range(width):
+            v = int(px[y, x, PX_LASTOK])
+            r = (v >> 3) - shift if (v >> 3) > PX_NEVER else PX_NEVER
+            px[y, x, PX_LASTOK] = (max(r, PX_NEVER) << 3) | (v & 7)
+            for c in range(1, NPX):
+                v = int(px[y, x, c])
+                px[y, x, c] = max(v - shift, PX_NEVER) if v > PX_NEVER else PX_NEVER
+    return new
+
+
+@_kernel('always')
 def _deadline(bi: I64, ring: I64, pend_t: I64, pend_ptr: I64, window: int, due: float) -> float:
     """Stream time at which the oldest open burst closes or the oldest pending edge is due."""
     d = np.inf
@@ -869,7 +910,7 @@ def run(
     ev_t: I64,
     ev_p: U8,
     t_end: int,
-    px: I64,
+    px: I32,
     busy: I64,
     bi: I64,
     bf: F64,
@@ -925,6 +966,7 @@ def run(
     limit = out_i.shape[0] - 64
     t = t_end
     now = clock[0]
+    base = clock[1]
     n_on = 0
     n_off = 0
     n_back = 0
@@ -971,21 +1013,25 @@ def run(
             n_outside += 1
             continue
         n_on += 1
+        tr = t - base
+        if tr >= PX_REL_LIMIT or tr < 0:
+            base = _rebase(px, base, t)
+            tr = t - base
         # Onset filter: a pixel's first ON event after a quiet gap is an onset; the pixel's
         # events count only while its latest onset came a valid line-code interval after its
         # last valid one. An LED pixel fires at every edge, so it passes; background activity,
         # flicker and moving texture (one passage) do not. In a cell where flicker is seen
         # (busy), a pixel must have two valid intervals in a row, within a tighter tolerance.
-        f0 = px[y, x, PX_LASTOK]
+        f0 = int(px[y, x, PX_LASTOK])
         okv = (f0 & 7) - 2
         is_busy = False
-        if t - (f0 >> 3) > onset_gap:
-            onset = px[y, x, PX_ONSET]
+        if tr - (f0 >> 3) > onset_gap:
+            onset = int(px[y, x, PX_ONSET])
             streak = abs(okv)
-            u = (t - onset) / period
+            u = (tr - onset) / period
             dev = abs(u - np.rint(u))
             ok = u_lo <= u <= u_hi and dev <= tol
-            short = t - onset < BUSY_WINDOW_US
+            short = tr - onset < BUSY_WINDOW_US
             qy = y // TRACK_CELL
             qx = x // TRACK_CELL
             if ok or streak >= 2 or short:
@@ -997,13 +1043,13 @@ def run(
             if not ok and streak >= 2:
                 # A stray onset (flicker, noise) after an established pixel's last valid one
                 # does not break its chain: the LED's next edge is a valid interval after it.
-                anchor = px[y, x, PX_ANCHOR]
-                ua = (t - anchor) / period
+                anchor = int(px[y, x, PX_ANCHOR])
+                ua = (tr - anchor) / period
                 ok = u_lo <= ua <= u_hi and abs(ua - np.rint(ua)) <= tl and anchor != onset
                 ref = anchor
             if ok:
                 okv = min(streak + 1, 2)
-                px[y, x, PX_ANCHOR] = t
+                px[y, x, PX_ANCHOR] = tr
                 px[y, x, PX_PREV] = ref
             else:
                 # Flicker marks its cell busy: short intervals off the period grid (an LED
@@ -1016,11 +1062,11 @@ def run(
                     busy[qy, qx, 1] += 1
                 px[y, x, PX_PREV] = onset
                 # An established chain survives a stray whose next edge can still follow.
-                okv = -streak if streak >= 2 and t - px[y, x, PX_ANCHOR] <= u_hi * period else 0
-            px[y, x, PX_ONSET] = t
+                okv = -streak if streak >= 2 and tr - px[y, x, PX_ANCHOR] <= u_hi * period else 0
+            px[y, x, PX_ONSET] = tr
         elif okv == 1:
             is_busy = _cell_busy(busy, y // TRACK_CELL, x // TRACK_CELL)
-        px[y, x, PX_LASTOK] = (t << 3) | (okv + 2)
+        px[y, x, PX_LASTOK] = (tr << 3) | (okv + 2)
         if okv <= 0 or (okv == 1 and is_busy):
             n_not_periodic += 1
             continue
@@ -1057,7 +1103,7 @@ def run(
             b = joined % MAX_BURSTS
             bi[b, B_T0] = t
             bi[b, B_T1] = 0
-            bi[b, B_PREV] = px[y, x, PX_PREV]
+            bi[b, B_PREV] = _px_time(px[y, x, PX_PREV], base)
             bi[b, B_N] = 0
             bi[b, B_SEQ] = joined
             bi[b, B_X0] = cx
@@ -1076,7 +1122,7 @@ def run(
             and t - bi[b, B_T0] > late_gap
         ):
             bi[b, B_T1] = t
-            bi[b, B_PREV1] = px[y, x, PX_PREV]
+            bi[b, B_PREV1] = _px_time(px[y, x, PX_PREV], base)
         bi[b, B_N] += 1
         bf[b, B_SX] += x + 0.5
         bf[b, B_SY] += y + 0.5
@@ -1087,6 +1133,7 @@ def run(
             bi[b, B_Y0] = min(bi[b, B_Y0], cy)
             bi[b, B_Y1] = max(bi[b, B_Y1], cy)
     clock[0] = now
+    clock[1] = base
     counters[C_ON] += n_on
     counters[C_OFF] += n_off
     counters[C_BACKWARDS] += n_back

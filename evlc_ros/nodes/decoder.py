@@ -197,7 +197,11 @@ class DecoderNode(Node):
             # ON events only: the link decoder reads no others, so they are not even written.
             self._evt3 = Evt3Decoder(*geometry, polarity=1)
             self._filtered = 0
-            self._link = self._make_decoder(self._params.config, *geometry)
+            c = self._link.config
+            if self._link.started or (c.width, c.height) != geometry:
+                # a fresh one of the right size is kept: a 1280 x 720 decoder's state takes
+                # 20-30 ms to make, a backlog the first packets would start with
+                self._link = self._make_decoder(self._params.config, *geometry)
             # what the debug image holds belongs to the old sensor
             self._recent_events.clear()
             self._recent_frames.clear()

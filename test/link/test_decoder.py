@@ -7,6 +7,7 @@ import pytest
 from ledsim import led_events, merge, noise_events
 
 from evlc_ros.events.types import EVENT_DTYPE
+from evlc_ros.link import kernel
 from evlc_ros.link.crc import crc32c
 from evlc_ros.link.decoder import DecodedFrame, DecoderConfig, Intrinsics, LinkDecoder
 from evlc_ros.link.frame import Frame, pack
@@ -207,6 +208,48 @@ def test_frames_after_an_idle_gap_decode() -> None:
     )
     out, _ = _decode(ev)
     assert [f.seq for f in out] == [1000, 1001]
+
+
+@pytest.mark.parametrize(
+    'offset_us',
+    [
+        kernel.PX_REL_LIMIT - 4000,  # the pixel state's base moves 3.5 ms in, inside a frame
+        1_766_000_000_000_000,  # wall-clock microseconds: the base moves at the first event
+    ],
+)
+def test_the_pixel_state_time_base_changes_nothing(offset_us: int) -> None:
+    # The kernel keeps pixel times as int32 after a base that moves with the stream.
+    rng = np.random.default_rng(21)
+    ev, _ = _scene(rng, [1, 2, 9])
+    ev = merge(ev, noise_events(0, int(ev['t'][-1]), 20.0, 640, 480, rng))
+    ref, ref_dec = _decode(ev)
+    late = ev.copy()
+    late['t'] += offset_us
+    out, dec = _decode(late, chunks=5)
+    assert len(ref) == 3 * 6 * 2
+    assert [(f.sender, f.seq, f.t_us, f.x, f.y, f.quality) for f in out] == [
+        (f.sender, f.seq, f.t_us + offset_us, f.x, f.y, f.quality) for f in ref
+    ]
+    assert dec.counters == ref_dec.counters
+    assert dec._state.clock[1] > 0  # the base did move
+
+
+def test_pixel_times_older_than_the_state_keeps_are_never() -> None:
+    # After a gap longer than the relative pixel times reach, a pixel's old onset must not
+    # come back as a recent one: the second play decodes as if the pixels were new.
+    rng = np.random.default_rng(22)
+    f1, f2 = _frames(4, 2)
+    a = edge_schedule([f1], CODE, t0_us=500)
+    b = edge_schedule([f2], CODE, t0_us=500)
+    gap = kernel.PX_REL_LIMIT + 123_457
+    ev = merge(
+        led_events(a.t_us, a.level, 200, 200, rng),
+        led_events(b.t_us + gap, b.level, 200, 200, rng),
+    )
+    out, dec = _decode(ev)
+    assert [f.seq for f in out] == [1000, 1001]
+    px = dec._state.pixels
+    assert px[:, :, kernel.PX_ONSET].min() >= kernel.PX_NEVER
 
 
 @pytest.mark.parametrize(('dist_m', 'off_m'), [(0.07, 0.0), (0.09, 0.027), (0.12, 0.0)])

@@ -201,3 +201,34 @@ def test_a_parameter_out_of_its_range_at_start_up_is_one_line(ros_domain: int) -
     assert run.returncode == 1, run.stdout + run.stderr
     assert 'rate_hz' in run.stdout
     assert 'Traceback' not in run.stdout + run.stderr  # before: rclpy's exception, in full
+
+
+def test_decoder_keeps_its_fresh_decoder_for_the_first_packet(rclpy_context: Any) -> None:
+    # Making a 1280 x 720 decoder takes 20-30 ms: the one made at start-up serves the first
+    # packet of that size, so a 50 Mev/s stream does not start 30 ms behind. A stream restart
+    # (seq going back) and a new size still get a new one.
+    from evlc_ros.nodes.decoder import DecoderNode
+
+    node = DecoderNode(context=rclpy_context)
+    try:
+        first = node._link
+        assert (first.config.width, first.config.height) == (1280, 720)
+        assert not first.started
+        node._on_packet(_packet(1280, 720, 0))
+        assert node._link is first
+        assert first.started
+        node._on_packet(_packet(1280, 720, 1))
+        assert node._link is first
+        node._on_packet(_packet(1280, 720, 7))  # lost packets are not a restart
+        assert node._link is first
+        assert node._stats['lost_packets'] == 5
+        node._on_packet(_packet(1280, 720, 0))  # the stream restarted: tracks start over
+        assert node._link is not first
+        assert node._stats['stream_restarts'] == 1
+        assert node._link.started
+        second = node._link
+        node._on_packet(_packet(640, 480, 1))
+        assert node._link is not second
+        assert (node._link.config.width, node._link.config.height) == (640, 480)
+    finally:
+        node.destroy_node()
