@@ -32,7 +32,7 @@ from evlc_ros.link.decoder import DecodedFrame, DecoderConfig, Intrinsics, LinkD
 from evlc_ros.link.frame import FrameFormat, load_key
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
 from evlc_ros.ros.convert import decoded_to_msg, intrinsics_from_camera_info
-from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics
+from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics, warn_once
 from evlc_ros.ros.image import numpy_to_image
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
@@ -260,9 +260,7 @@ class DecoderNode(Node):
         return None
 
     def _error(self, text: str) -> None:
-        if text != self._last_error:
-            self.get_logger().warning(text)
-        self._last_error = text
+        self._last_error = warn_once(self, text, self._last_error)
 
     # -- debug image ------------------------------------------------------------------------
     def _keep_for_debug(self, events: np.ndarray) -> None:

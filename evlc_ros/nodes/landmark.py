@@ -30,7 +30,7 @@ from evlc_ros.perception.landmarks import (
     as_rgb,
     draw_debug,
 )
-from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics
+from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics, warn_once
 from evlc_ros.ros.image import image_to_numpy, numpy_to_image
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
@@ -140,9 +140,7 @@ class LandmarkNode(Node):
     def _refuse(self, counter: str, text: str) -> None:
         """Count and report a refused input (logged once while it repeats)."""
         self._stats[counter] += 1
-        if text != self._last_error:
-            self.get_logger().warning(text)
-        self._last_error = text
+        self._last_error = warn_once(self, text, self._last_error)
 
     def _report(self) -> tuple[bytes, str, dict[str, object]]:
         values: dict[str, object] = dict(self._stats)

@@ -41,7 +41,7 @@ from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US, LineCode
 from evlc_ros.loop.step import NS_PER_S, Phases
 from evlc_ros.loop.transmit import StepTransmitter, Transmission
 from evlc_ros.ros.convert import swing_to_msg
-from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics
+from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics, warn_once
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
 from evlc_ros.swing.layout import PAYLOAD_ROBOT_BITS, Mode
@@ -212,9 +212,7 @@ class LedCommunicationNode(Node):
     # -- inputs -----------------------------------------------------------------------------
     def _bad(self, counter: str, why: str) -> None:
         self._stats[counter] += 1
-        if why != self._last_error:
-            self.get_logger().warning(why)
-        self._last_error = why
+        self._last_error = warn_once(self, why, self._last_error)
 
     def _guarded(self, topic: str, callback: Callable[[Any], None]) -> Callable[[Any], None]:
         # An input nobody foresaw must not stop the LEDs: run_node ends on a ValueError.

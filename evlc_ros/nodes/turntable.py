@@ -36,7 +36,7 @@ from std_msgs.msg import Float64
 from evlc_ros.hw import servo_proto as proto
 from evlc_ros.hw.servo import Servo, ServoLink
 from evlc_ros.hw.servo_sim import LocalServo
-from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics
+from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics, warn_once
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
 from evlc_ros.ros.serial_wake import SerialWaker
@@ -331,9 +331,7 @@ class TurntableNode(Node):
             self._was_connected = connected
 
     def _warn(self, text: str) -> None:
-        if text != self._last_error:
-            self.get_logger().warning(text)
-        self._last_error = text
+        self._last_error = warn_once(self, text, self._last_error)
 
     # -- diagnostics ------------------------------------------------------------------------
     def _report(self) -> tuple[bytes, str, dict[str, object]]:

@@ -13,6 +13,17 @@ WARN: bytes = DiagnosticStatus.WARN
 ERROR: bytes = DiagnosticStatus.ERROR
 
 
+def warn_once(node: Node, text: str, last: str) -> str:
+    """Log ``text`` as a warning unless it repeats ``last``; return it, the new last error.
+
+    The one rule of every node for input it refuses: count it (the caller's counter), say why
+    once while the same reason repeats, and keep the reason for ``last_error`` on /diagnostics.
+    """
+    if text != last:
+        node.get_logger().warning(text)
+    return text
+
+
 class Diagnostics:
     """Publishes one DiagnosticStatus for the node every ``period_s`` seconds.
 

@@ -202,3 +202,26 @@ def test_container_shares_one_clock_subscription_between_its_sim_time_nodes(
     for n in (*nodes, wall, source):
         executor.remove_node(n)
         n.destroy_node()
+
+
+def test_warn_once_logs_a_reason_once_while_it_repeats(rclpy_context: Any) -> None:
+    import rclpy
+
+    from evlc_ros.ros.diagnostics import warn_once
+
+    node = rclpy.create_node('warn_once_test', context=rclpy_context)
+    logged: list[str] = []
+
+    class _Logger:
+        def warning(self, text: str) -> None:
+            logged.append(text)
+
+    node.get_logger = _Logger  # type: ignore[assignment,method-assign]
+    try:
+        last = ''
+        for text in ['bad a', 'bad a', 'bad b', 'bad b', 'bad a']:
+            last = warn_once(node, text, last)
+        assert last == 'bad a'
+        assert logged == ['bad a', 'bad b', 'bad a']
+    finally:
+        node.destroy_node()
