@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -123,6 +123,11 @@ class DecoderConfig:
         if not 10 <= self.base_period_us <= 1_000_000:
             # the transmitter's range (firmware TX); the kernel's pixel times rely on the bound
             raise ValueError('base period must be 10 .. 1,000,000 us')
+        if not 0 < self.onset_gap_periods < 2.0 - self.tolerance:
+            # an LED pixel's onsets are at least 2 - tolerance periods apart: a longer gap
+            # would hide its edges (and the kernel's "never" needs the gap under 134 s)
+            raise ValueError('onset gap must be > 0 and under 2 - tolerance periods, got '
+                             f'{self.onset_gap_periods}')  # fmt: skip
         if self.require_auth and self.key is None:
             raise ValueError('require_auth needs a key')
 
@@ -306,9 +311,18 @@ class LinkDecoder:
             for k in idx.tolist()
         ]  # fmt: skip
 
+    def set_intrinsics(self, intrinsics: Intrinsics | None) -> None:
+        """Use other intrinsics for the bearings of the frames to come; tracks are kept."""
+        self.config = replace(self.config, intrinsics=intrinsics)
+        c = self.config
+        self._intrinsics = intrinsics or Intrinsics.from_fov(c.width, c.height, 80.0)
+
     @property
     def started(self) -> bool:
-        """Whether any ON event has been decoded since the last :meth:`reset`."""
+        """Whether any ON event has been fed since the last :meth:`reset`.
+
+        An ON event outside the sensor counts too: it moves the clock.
+        """
         return int(self._state.clock[0]) > -(1 << 60)
 
     def flush(self) -> list[DecodedFrame]:

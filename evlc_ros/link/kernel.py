@@ -202,9 +202,13 @@ PX_LASTOK, PX_ONSET, PX_PREV, PX_ANCHOR, NPX = 0, 1, 2, 3, 4
 # random pixels hit the last-level cache instead of DRAM (a loop touching only the pixel state
 # ran 5.8 ns an event with int64, 2.3 with int32). PX_LASTOK holds the time << 3, so relative
 # times stay below PX_REL_LIMIT; when an event reaches it the base moves to PX_KEEP_US before
-# that event and older times become PX_NEVER. The line code's intervals are at most MAX_UNITS
-# base periods (<= 1 s each, DecoderConfig), far inside PX_KEEP_US, so nothing it compares
-# changes.
+# that event (one pass over the state, ~2 ms at 1280 x 720, once per ~100 s of stream) and
+# times more than PX_REL_LIMIT before the new base (~168 s before the event) become PX_NEVER.
+# PX_NEVER always reads as at least PX_REL_LIMIT (134 s) old; every interval the kernel
+# compares is shorter (at most MAX_UNITS + tol base periods of <= 1 s, and the onset gap,
+# DecoderConfig), so the only difference from int64 times is a pixel's previous onset handed
+# to a burst after over two minutes of quiet-gap-free firing: "never", where it used to start
+# a track from a minutes-old edge that no interval could follow.
 PX_REL_LIMIT = 1 << 27
 PX_KEEP_US = 1 << 25
 PX_NEVER = -(1 << 27)

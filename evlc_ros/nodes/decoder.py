@@ -171,9 +171,10 @@ class DecoderNode(Node):
             self._info_size = (int(msg.width), int(msg.height))
         intr = intrinsics_from_camera_info(msg)
         if intr is not None and intr != self._intrinsics:
+            # Bearings only: the tracks go on (a new decoder would drop them and cost the
+            # stream 20-30 ms at 1280 x 720 when the camera's info comes after its events).
             self._intrinsics = intr
-            c = self._link.config
-            self._link = self._make_decoder(self._params.config, c.width, c.height)
+            self._link.set_intrinsics(intr)
 
     def _on_packet(self, msg: EventPacket) -> None:
         st = self._stats

@@ -93,7 +93,12 @@ class EventPublisherConfig:
         min_value=2, max_value=1 << 30, read_only=True,
     )  # fmt: skip
     frame_id: str = param('event_camera', 'header frame_id of packets and camera_info')
-    camerainfo_url: str = param('', 'calibration YAML (file://...); empty: uncalibrated')
+    camerainfo_url: str = param(
+        '', 'calibration YAML (file://, package:// or a path); empty: uncalibrated'
+    )
+    camera_info_url: str = param(
+        '', "the same under usb_cam's name: either may be set, not both to different files"
+    )
     width: int = param(0, 'sensor width when the .raw header lacks it', min_value=0,
                        max_value=4096, read_only=True)  # fmt: skip
     height: int = param(0, 'sensor height when the .raw header lacks it', min_value=0,
@@ -136,6 +141,17 @@ class EventPublisherConfig:
     def __post_init__(self) -> None:
         if len(self.roi) % 4:
             raise ValueError('roi needs x, y, width, height per window')
+        if (
+            self.camerainfo_url
+            and self.camera_info_url
+            and (self.camerainfo_url != self.camera_info_url)
+        ):
+            raise ValueError('camerainfo_url and camera_info_url name different calibrations')
+
+    @property
+    def calibration_url(self) -> str:
+        """The calibration in use: ``camerainfo_url`` (metavision_driver's name) or its alias."""
+        return self.camerainfo_url or self.camera_info_url
 
 
 class EventPublisherNode(Node):
@@ -145,7 +161,7 @@ class EventPublisherNode(Node):
         super().__init__('event_publisher', **kwargs)
         self._params = ParamBinding(self, EventPublisherConfig, self._on_change, self._check)
         cfg = self._params.config
-        self._calibration = load_calibration(cfg.camerainfo_url)
+        self._calibration = load_calibration(cfg.calibration_url)
         qos = SIM_EVENTS_QOS if cfg.backend == 'sim' else EVENTS_QOS
         self._pub = self.create_publisher(EventPacket, 'event_camera/events', qos)
         self._info_pub = self.create_publisher(CameraInfo, 'event_camera/camera_info', INFO_QOS)
@@ -167,11 +183,11 @@ class EventPublisherNode(Node):
     # -- parameters -------------------------------------------------------------------------
     def _check(self, cfg: EventPublisherConfig) -> None:
         # A CalibrationError is a ValueError: the parameter binding refuses with its text.
-        load_calibration(cfg.camerainfo_url)
+        load_calibration(cfg.calibration_url)
 
     def _on_change(self, old: EventPublisherConfig, new: EventPublisherConfig) -> None:
-        if new.camerainfo_url != old.camerainfo_url:
-            self._calibration = load_calibration(new.camerainfo_url)
+        if new.calibration_url != old.calibration_url:
+            self._calibration = load_calibration(new.calibration_url)
         if (new.from_file, new.bag_topic) != (old.from_file, old.bag_topic) or (
             self._state in ('error', 'finished') and new.from_file
         ):

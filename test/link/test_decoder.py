@@ -235,21 +235,24 @@ def test_the_pixel_state_time_base_changes_nothing(offset_us: int) -> None:
 
 
 def test_pixel_times_older_than_the_state_keeps_are_never() -> None:
-    # After a gap longer than the relative pixel times reach, a pixel's old onset must not
-    # come back as a recent one: the second play decodes as if the pixels were new.
+    # After a gap of two relative ranges, the first play's pixel times are "never" (their chain
+    # bits kept), not wrapped int32 values that could read as recent; the second play decodes.
     rng = np.random.default_rng(22)
     f1, f2 = _frames(4, 2)
     a = edge_schedule([f1], CODE, t0_us=500)
-    b = edge_schedule([f2], CODE, t0_us=500)
-    gap = kernel.PX_REL_LIMIT + 123_457
-    ev = merge(
-        led_events(a.t_us, a.level, 200, 200, rng),
-        led_events(b.t_us + gap, b.level, 200, 200, rng),
-    )
-    out, dec = _decode(ev)
-    assert [f.seq for f in out] == [1000, 1001]
+    b = edge_schedule([f2], CODE, t0_us=500 + 2 * kernel.PX_REL_LIMIT)
+    dec = LinkDecoder(DecoderConfig(base_period_us=100))
+    out = dec.feed(led_events(a.t_us, a.level, 200, 200, rng))
     px = dec._state.pixels
-    assert px[:, :, kernel.PX_ONSET].min() >= kernel.PX_NEVER
+    touched = px[:, :, kernel.PX_ONSET] > kernel.PX_NEVER
+    chain = px[touched, kernel.PX_LASTOK] & 7
+    assert touched.sum() > 5
+    out += dec.feed(led_events(b.t_us, b.level, 400, 300, rng)) + dec.flush()
+    assert [f.seq for f in out] == [1000, 1001]
+    for col in (kernel.PX_ONSET, kernel.PX_PREV, kernel.PX_ANCHOR):
+        assert (px[touched, col] == kernel.PX_NEVER).all()
+    assert (px[touched, kernel.PX_LASTOK] >> 3 == kernel.PX_NEVER).all()
+    assert (px[touched, kernel.PX_LASTOK] & 7 == chain).all()
 
 
 @pytest.mark.parametrize(('dist_m', 'off_m'), [(0.07, 0.0), (0.09, 0.027), (0.12, 0.0)])

@@ -327,3 +327,64 @@ def test_bag_camera(tmp_path: Path) -> None:
     assert (got[0].encoding, got[0].stamp_ns) == ('rgb8', 1000)
     with pytest.raises(CameraError, match='exactly one Image topic'):
         BagCamera(str(ROOT / 'test' / 'data' / 'evt3_trigger_bag'), '', to_numpy, False).open()
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('name', ['camerainfo_url', 'camera_info_url'])
+def test_event_publisher_sends_the_calibration_as_camera_info(
+    rclpy_context: Any, tmp_path: Path, stream: Any, name: str
+) -> None:
+    # Under metavision_driver's parameter name or usb_cam's: the CameraInfo of the file, latched
+    # (transient local) so a subscriber that comes later gets it without waiting a second.
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import CameraInfo
+
+    from evlc_ros.nodes.event_publisher import EventPublisherNode
+    from evlc_ros.ros.node import spin_until
+
+    _, data = stream
+    raw = tmp_path / 'a.raw'
+    raw.write_bytes(rawfile.make_header(1280, 720) + data)
+    calib = Path(__file__).resolve().parents[2] / 'config' / 'event_camera_info.yaml'
+    want = load_calibration(str(calib))
+    assert want is not None
+    params = [
+        Parameter('backend', value='raw'),
+        Parameter('from_file', value=str(raw)),
+        Parameter(name, value=f'file://{calib}'),
+    ]
+    node = EventPublisherNode(context=rclpy_context, parameter_overrides=params)
+    late = rclpy.create_node('late_viewer', context=rclpy_context)
+    got: list[Any] = []
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    try:
+        spin_until(lambda: node._state != 'starting', ex, 10.0, 'the source to open')
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)  # fmt: skip
+        late.create_subscription(CameraInfo, 'event_camera/camera_info', got.append, qos)
+        ex.add_node(late)
+        spin_until(lambda: bool(got), ex, 0.8, 'the latched camera_info')  # before the 1 Hz
+    finally:
+        ex.shutdown()
+        late.destroy_node()
+        node.destroy_node()
+    info = got[0]
+    assert (info.width, info.height) == (1280, 720)
+    assert list(info.k) == pytest.approx(list(want.k))
+    assert info.header.frame_id == 'event_camera'
+
+
+@pytest.mark.ros
+def test_event_publisher_refuses_two_different_calibrations(rclpy_context: Any) -> None:
+    from rclpy.parameter import Parameter
+
+    from evlc_ros.nodes.event_publisher import EventPublisherNode
+
+    params = [Parameter('camerainfo_url', value='file:///a.yaml'),
+              Parameter('camera_info_url', value='file:///b.yaml')]  # fmt: skip
+    with pytest.raises(ValueError, match='different calibrations'):
+        EventPublisherNode(context=rclpy_context, parameter_overrides=params)

@@ -119,3 +119,98 @@ def test_decoder_node_matches_the_offline_decoder(rclpy_context: Any) -> None:
     assert status.get('lost_packets', '0') == '0'
     assert "refused packet of encoding 'libcaer_cmp'" in out
     assert node_proc.returncode in (0, -15)
+
+
+def test_bearings_follow_a_camera_info_that_comes_mid_stream(rclpy_context: Any) -> None:
+    # A calibrated CameraInfo after the first packets: the frames from then on take their
+    # bearings from its K, and the tracks go on (no new decoder, no frame lost to it).
+    import array
+
+    from event_camera_msgs.msg import EventPacket
+    from sensor_msgs.msg import CameraInfo
+
+    from evlc_ros.link.decoder import Intrinsics
+    from evlc_ros.nodes.decoder import DecoderNode
+
+    packets, ev = _stream()
+    offline = LinkDecoder(DecoderConfig(width=W, height=H, base_period_us=100))
+    want = offline.feed(ev) + offline.flush()
+    node = DecoderNode(context=rclpy_context)
+    try:
+        half = len(packets) // 2
+        for seq, data in enumerate(packets):
+            if seq == half:
+                before = list(node._recent_frames)
+                link = node._link
+                info = CameraInfo()
+                info.width, info.height = W, H
+                info.k = [500.0, 0.0, 300.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0]
+                node._on_info(info)
+                assert node._link is link
+            msg = EventPacket()
+            msg.width, msg.height, msg.seq, msg.encoding = W, H, seq, 'evt3'
+            msg.events = array.array('B', data)
+            node._on_packet(msg)
+        after = list(node._recent_frames)[len(before) :]
+    finally:
+        node.destroy_node()
+    assert before
+    assert after
+    assert len(before) + len(after) >= len(want) - 3  # the last frames wait for a flush
+    k = Intrinsics(fx=500.0, fy=500.0, cx=300.0, cy=240.0)
+    hfov = Intrinsics.from_fov(W, H, 80.0)
+    for f in before:
+        assert f.bearing_deg == hfov.bearing_deg(f.x)
+    for f in after:
+        assert abs(f.bearing_deg - k.bearing_deg(f.x)) < 1e-9
+        assert abs(f.bearing_deg - hfov.bearing_deg(f.x)) > 0.5
+
+
+def test_debug_image_shows_events_tracks_and_decoded_senders(rclpy_context: Any) -> None:
+    import array
+
+    import rclpy
+    from event_camera_msgs.msg import EventPacket
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import Image
+
+    from evlc_ros.nodes.decoder import DecoderNode
+    from evlc_ros.ros.image import image_to_numpy
+
+    packets, _ = _stream()
+    node = DecoderNode(context=rclpy_context)
+    viewer = rclpy.create_node('debug_viewer', context=rclpy_context)
+    got: list[Any] = []
+    viewer.create_subscription(Image, 'vlc/debug_image', got.append, 2)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    ex.add_node(viewer)
+    try:
+        for seq, data in enumerate(packets[:-2]):
+            msg = EventPacket()
+            msg.width, msg.height, msg.seq, msg.encoding = W, H, seq, 'evt3'
+            msg.events = array.array('B', data)
+            node._on_packet(msg)
+        assert node._recent_frames
+
+        def shown() -> bool:
+            node._debug()  # what the node's timer calls; it draws only for a subscriber
+            return bool(got)
+
+        spin_until(shown, ex, 10.0, 'a debug image')
+    finally:
+        ex.shutdown()
+        viewer.destroy_node()
+        node.destroy_node()
+    img = image_to_numpy(got[-1])
+    assert got[-1].encoding == 'bgr8'
+    assert img.shape == (H, W, 3)
+    assert (img == 255).all(axis=2).sum() > 20  # the recent ON events, white
+    green = (img[:, :, 0] == 0) & (img[:, :, 1] == 255) & (img[:, :, 2] == 0)
+    track = ((img == (0, 200, 255)) | (img == (0, 90, 160))).all(axis=2)
+    assert track.sum() > 30  # rings at the live tracks, orange
+    senders = {f.sender for f in node._recent_frames}
+    assert senders == {1, 2, 3}
+    for f in node._recent_frames:  # a green ring and label at every decoded sender
+        x, y = int(f.x), int(f.y)
+        assert green[max(y - 16, 0) : y + 17, max(x - 16, 0) : x + 60].sum() > 30
