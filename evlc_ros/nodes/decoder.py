@@ -18,7 +18,6 @@ import numpy as np
 from event_camera_msgs.msg import EventPacket
 from evlc_msgs.msg import DecodedFrameArray
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 
 from evlc_ros.events.evt3 import (
@@ -36,14 +35,7 @@ from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics, warn_once
 from evlc_ros.ros.image import numpy_to_image
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
-
-EVENTS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT
-)
-#: With ``events_reliable``: for the simulated world's lockstep runs, where nothing may be lost.
-RELIABLE_EVENTS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE
-)
+from evlc_ros.ros.qos import EVENTS, RELIABLE_EVENTS
 
 
 @dataclass(frozen=True)
@@ -108,7 +100,7 @@ class DecoderNode(Node):
         self._rate: deque[tuple[int, int]] = deque(maxlen=50)  # (ROS time ns, events)
         self._pub = self.create_publisher(DecodedFrameArray, 'vlc/frames', 100)
         self._debug_pub = self.create_publisher(Image, 'vlc/debug_image', 2)
-        qos = RELIABLE_EVENTS_QOS if self._params.config.events_reliable else EVENTS_QOS
+        qos = RELIABLE_EVENTS if self._params.config.events_reliable else EVENTS
         self.create_subscription(EventPacket, 'event_camera/events', self._on_packet, qos)
         self.create_subscription(CameraInfo, 'event_camera/camera_info', self._on_info, 10)
         self._debug_timer = None

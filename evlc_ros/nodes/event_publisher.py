@@ -33,7 +33,6 @@ from event_camera_msgs.msg import EventPacket
 from evlc_msgs.msg import Step
 from evlc_msgs.msg import WorldState as WorldStateMsg
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo
 
 from evlc_ros.events.evt3 import Evt3Encoder
@@ -52,22 +51,7 @@ from evlc_ros.ros.convert import time_to_ns, world_state_from_msg
 from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
-
-#: metavision_driver's QoS of the events topic.
-EVENTS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
-    durability=DurabilityPolicy.VOLATILE,
-)  # fmt: skip
-#: The sim backend's: reliable, so a lockstep run loses no packet (best-effort subscribers
-#: still match it and get best-effort delivery).
-SIM_EVENTS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)  # fmt: skip
-INFO_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)  # fmt: skip
+from evlc_ros.ros.qos import EVENTS, LATCHED, RELIABLE_EVENTS
 
 
 @dataclass(frozen=True)
@@ -162,10 +146,11 @@ class EventPublisherNode(Node):
         self._params = ParamBinding(self, EventPublisherConfig, self._on_change, self._check)
         cfg = self._params.config
         self._calibration = load_calibration(cfg.calibration_url)
-        qos = SIM_EVENTS_QOS if cfg.backend == 'sim' else EVENTS_QOS
+        qos = RELIABLE_EVENTS if cfg.backend == 'sim' else EVENTS
         self._pub = self.create_publisher(EventPacket, 'event_camera/events', qos)
-        self._info_pub = self.create_publisher(CameraInfo, 'event_camera/camera_info', INFO_QOS)
-        self._seq = 0
+        self._info_pub = self.create_publisher(CameraInfo, 'event_camera/camera_info', LATCHED)
+        self._seq = 0  # of the stream in progress: a new source starts at 0 (a restart)
+        self._packets = 0  # all streams
         self._bytes = 0
         self._lock = threading.Lock()
         self._state = 'starting'
@@ -229,6 +214,10 @@ class EventPublisherNode(Node):
         source: EventSource | None = None
         try:
             self._state = 'opening'
+            with self._lock:
+                # a new stream (another file, the same one again): seq starts over, which the
+                # decoder takes for a restart, as it would a driver's
+                self._seq = 0
             source = self._open(cfg)
             self._geometry = (source.width, source.height)
             cal = self._calibration
@@ -258,6 +247,12 @@ class EventPublisherNode(Node):
             self._state = 'error'
             self._last_error = str(exc)
             self.get_logger().error(str(exc))
+        except Exception as exc:
+            # The worker must not end unreported (an SDK or a source failing in a way nobody
+            # foresaw): say so and wait for a new from_file, as for a source error.
+            self._state = 'error'
+            self._last_error = f'event source failed: {type(exc).__name__}: {exc}'
+            self.get_logger().error(self._last_error)
         finally:
             if source is not None:
                 source.close()
@@ -289,6 +284,7 @@ class EventPublisherNode(Node):
             self._pub.publish(msg)
             with self._lock:
                 self._seq += 1
+                self._packets += 1
                 self._bytes += len(pkt.payload)
                 self._sent.append((time.monotonic(), len(pkt.payload)))
 
@@ -360,6 +356,7 @@ class EventPublisherNode(Node):
         self._pub.publish(msg)
         with self._lock:
             self._seq += 1
+            self._packets += 1
             self._bytes += len(payload)
             self._sent.append((time.monotonic(), len(payload)))
 
@@ -386,7 +383,7 @@ class EventPublisherNode(Node):
     def _report(self) -> tuple[bytes, str, dict[str, object]]:
         with self._lock:
             sent = list(self._sent)
-            seq, nbytes = self._seq, self._bytes
+            seq, nbytes = self._packets, self._bytes
         rate = 0.0
         if len(sent) >= 2 and sent[-1][0] > sent[0][0]:
             rate = sum(n for _, n in sent[1:]) / (sent[-1][0] - sent[0][0])

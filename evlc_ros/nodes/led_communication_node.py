@@ -44,11 +44,9 @@ from evlc_ros.ros.convert import swing_to_msg
 from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics, warn_once
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
+from evlc_ros.ros.qos import RELIABLE_10
 from evlc_ros.swing.layout import PAYLOAD_ROBOT_BITS, Mode
 
-RELIABLE_10 = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
-)
 FRAMES_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE
 )

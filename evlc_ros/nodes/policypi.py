@@ -24,13 +24,13 @@ from typing import Any
 import numpy as np
 from evlc_msgs.msg import ActivePolicy, Observation
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
 from evlc_ros.learn.policy_file import SwingPolicy, describe, load_policy, paths_of
 from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
+from evlc_ros.ros.qos import LATCHED
 from evlc_ros.swing.layout import (
     ANGLE_MAX_DEG,
     ANGLE_MIN_DEG,
@@ -45,10 +45,6 @@ from evlc_ros.swing.policies import SweepPolicy
 
 MODES = [m.value for m in Mode]
 BACKENDS = ('policy', 'sweep', 'sweep-hold')
-LATCHED_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)  # fmt: skip
 _SOURCE_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -132,7 +128,7 @@ class PolicyPiNode(Node):
         self._policy = self._load(cfg)
         self._sweep = self._make_sweep(cfg.backend)
         self._cmd_pub = self.create_publisher(Float64, 'turntable/command', 10)
-        self._active_pub = self.create_publisher(ActivePolicy, 'policy/active', LATCHED_QOS)
+        self._active_pub = self.create_publisher(ActivePolicy, 'policy/active', LATCHED)
         # The node's default group is mutually exclusive and also holds the parameter services,
         # so a swap never lands inside an observation; the lock keeps that true under any
         # executor or callback group.

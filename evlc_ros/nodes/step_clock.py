@@ -13,17 +13,14 @@ from typing import Any
 
 from evlc_msgs.msg import Step
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
 from evlc_ros.loop.step import StepTiming
 from evlc_ros.ros.convert import step_to_msg
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
+from evlc_ros.ros.qos import RELIABLE_10
 from evlc_ros.swing.layout import Mode
-
-STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                      reliability=ReliabilityPolicy.RELIABLE)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -66,7 +63,7 @@ class StepClockNode(Node):
         self._params = ParamBinding(self, StepClockConfig)
         cfg = self._params.config
         self._timing = cfg.timing()
-        self._pub = self.create_publisher(Step, '/step', STEP_QOS)
+        self._pub = self.create_publisher(Step, '/step', RELIABLE_10)
         self._episode, self._step = 0, 0
         self.create_timer(self._timing.period_ns / 1e9, self._tick)
         self.get_logger().info(f'a step every {self._timing.period_ns / 1e6:.1f} ms')

@@ -28,7 +28,6 @@ from evlc_msgs.msg import Step
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -39,11 +38,9 @@ from evlc_ros.hw.servo_sim import LocalServo
 from evlc_ros.ros.diagnostics import ERROR, OK, WARN, Diagnostics, warn_once
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
+from evlc_ros.ros.qos import RELIABLE_10
 from evlc_ros.ros.serial_wake import SerialWaker
 
-RELIABLE_10 = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
-)
 #: After a move's expected arrival, ask for the position this often until it has settled.
 SETTLE_QUERY_PERIOD_S = 0.05
 

@@ -32,7 +32,7 @@ import numpy as np
 from evlc_msgs.msg import Observation, Step
 from evlc_msgs.msg import WorldState as WorldStateMsg
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
@@ -44,6 +44,7 @@ from evlc_ros.loop.step import Phases, StepTiming, namespace
 from evlc_ros.ros.convert import ns_to_time, step_to_msg, world_state_to_msg
 from evlc_ros.ros.diagnostics import OK, WARN, Diagnostics
 from evlc_ros.ros.params import ParamBinding, param
+from evlc_ros.ros.qos import RELIABLE_10
 from evlc_ros.swing.harness import EVAL_SEED
 from evlc_ros.swing.layout import LAYOUT_VERSION, Mode, SwingMessage
 from evlc_ros.world.state import LedPlay, Phase, WorldState
@@ -57,11 +58,6 @@ from evlc_ros.world.world import (
     score_links,
 )
 
-RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                      reliability=ReliabilityPolicy.RELIABLE)  # fmt: skip
-LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)  # fmt: skip
 #: A lockstep barrier re-checks its robots this often even when nothing woke it.
 BARRIER_POLL_S = 0.05
 
@@ -177,7 +173,7 @@ class WorldNode(Node):
                        'sense_ahead': 0, 'sense_at_sense': 0,
                        'sense_mispredicted': 0}  # fmt: skip
         self._starts = PlayStarts(self._cfg.lockstep)
-        self._step_pub = self.create_publisher(Step, '/step', RELIABLE)
+        self._step_pub = self.create_publisher(Step, '/step', RELIABLE_10)
         # Deep: real time sends a window in slices; none may be dropped unread.
         deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                           reliability=ReliabilityPolicy.RELIABLE)  # fmt: skip
@@ -186,9 +182,9 @@ class WorldNode(Node):
         for n in self._robots:
             ns = namespace(n)
             self.create_subscription(Float64, f'{ns}/turntable/command',
-                                     self._commander(n), RELIABLE)  # fmt: skip
+                                     self._commander(n), RELIABLE_10)  # fmt: skip
             self.create_subscription(Observation, f'{ns}/observation', self._observer(n),
-                                     RELIABLE)  # fmt: skip
+                                     RELIABLE_10)  # fmt: skip
         root = Path(cfg.device_dir)
         self.sticks = {
             n: SimM5Stick(root / f'robot{n}' / 'm5stick',

@@ -388,3 +388,72 @@ def test_event_publisher_refuses_two_different_calibrations(rclpy_context: Any) 
               Parameter('camera_info_url', value='file:///b.yaml')]  # fmt: skip
     with pytest.raises(ValueError, match='different calibrations'):
         EventPublisherNode(context=rclpy_context, parameter_overrides=params)
+
+
+@pytest.mark.ros
+def test_event_publisher_restarts_seq_per_stream_and_survives_an_unforeseen_error(
+    rclpy_context: Any, tmp_path: Path, stream: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A new stream starts at seq 0 (the decoder's sign of a restart); a source failing with an
+    # exception no check foresaw is reported as an error, and a new from_file streams again.
+    import rclpy
+    from event_camera_msgs.msg import EventPacket
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from evlc_ros.hw import event_source
+    from evlc_ros.nodes.event_publisher import EventPublisherNode
+    from evlc_ros.ros.node import spin_until
+    from evlc_ros.ros.qos import EVENTS
+
+    _, data = stream
+    raw = tmp_path / 'a.raw'
+    raw.write_bytes(rawfile.make_header(1280, 720) + data)
+    params = [
+        Parameter('backend', value='raw'),
+        Parameter('from_file', value=str(raw)),
+        Parameter('playback_rate', value=0.0),
+        Parameter('wait_for_subscribers', value=1),
+    ]
+    node = EventPublisherNode(context=rclpy_context, parameter_overrides=params)
+    viewer = rclpy.create_node('seq_viewer', context=rclpy_context)
+    seqs: list[int] = []
+    viewer.create_subscription(EventPacket, 'event_camera/events', lambda m: seqs.append(m.seq),
+                               EVENTS)  # fmt: skip
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    ex.add_node(viewer)
+    try:
+        spin_until(lambda: node._state == 'finished', ex, 20.0, 'the first stream')
+        ex.spin_once(timeout_sec=0.3)  # best effort: the last ones in flight, if any
+        first = list(seqs)
+        n_first = node._packets
+        assert n_first > 3
+        assert first  # every received seq in order, from this stream's counter
+        assert first == sorted(set(first))
+        assert first[-1] < n_first
+
+        def broken(self: Any) -> Any:
+            raise RuntimeError('the SDK fell over')
+            yield  # pragma: no cover
+
+        monkeypatch.setattr(event_source.RawFileSource, 'packets', broken)
+        other = tmp_path / 'b.raw'
+        other.write_bytes(raw.read_bytes())
+        node.set_parameters([Parameter('from_file', value=str(other))])
+        spin_until(lambda: node._state == 'error', ex, 10.0, 'the error')
+        assert 'RuntimeError: the SDK fell over' in node._last_error
+        monkeypatch.undo()
+        node.set_parameters([Parameter('from_file', value=str(raw))])
+        spin_until(lambda: node._state == 'finished', ex, 20.0, 'the stream after it')
+        ex.spin_once(timeout_sec=0.3)
+    finally:
+        ex.shutdown()
+        viewer.destroy_node()
+        node.destroy_node()
+    again = seqs[len(first) :]
+    assert again
+    assert again == sorted(set(again))
+    assert again[0] < first[-1]  # from 0 again: the decoder's sign of a restart
+    assert again[-1] < n_first
+    assert node._packets == 2 * n_first  # diagnostics count both streams

@@ -45,7 +45,7 @@ class Loop:
         from rclpy.parameter_client import AsyncParameterClient
         from std_msgs.msg import Float64
 
-        from evlc_ros.nodes.policypi import LATCHED_QOS
+        from evlc_ros.ros.qos import LATCHED as LATCHED_QOS
 
         self.node, self.ex = make_node(context, 'policypi_test')
         self.proc = proc
