@@ -59,9 +59,12 @@ _NO_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
 class Recorder:
     """Subscribes the chosen topics as they appear and writes what arrives."""
 
-    def __init__(self, node: Node, topics: Sequence[str], bag: BagRecorder) -> None:
+    def __init__(
+        self, node: Node, topics: Sequence[str], bag: BagRecorder, limit: int | None = None
+    ) -> None:
         self.node = node
         self.bag = bag
+        self.limit = limit  # messages in all, then nothing more is written
         self.pending = {node.resolve_topic_name(t): t for t in topics}
         self.total = 0
         self._subs: list[Any] = []
@@ -119,6 +122,8 @@ class Recorder:
             if sub.handle.pointer not in ready:
                 continue
             while (got := sub.handle.take_message(sub.msg_type, True)) is not None:
+                if self.limit is not None and self.total >= self.limit:
+                    return  # --max-messages: not one more, though more had arrived
                 sub.callback(got[0])
 
     def _writer(self, topic: str) -> Any:
@@ -166,7 +171,7 @@ def record(
         node.destroy_node()
         rclpy.try_shutdown()
         return 2
-    rec = Recorder(node, topics, bag)
+    rec = Recorder(node, topics, bag, max_messages)
     start = time.monotonic()
     status = 0
     try:

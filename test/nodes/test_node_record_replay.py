@@ -34,21 +34,33 @@ def test_record_a_replay_and_replay_the_recording(rclpy_context: Any, tmp_path: 
 
     original = _messages(SOURCE)
     recording = tmp_path / 'recording'
+    # two recorders of the same replay: all of it, and its first 3 messages exactly
+    first3 = tmp_path / 'first3'
+    rec3 = subprocess.Popen(
+        [sys.executable, '-m', 'evlc_ros.cli.record', TOPIC, '-o', str(first3),
+         '--max-messages', '3'],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
     rec = subprocess.Popen(
         [sys.executable, '-m', 'evlc_ros.cli.record', TOPIC, '-o', str(recording),
          '--max-messages', str(len(original))],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     first = NodeProcess('evlc_ros.nodes.replay', {
-        'bag': str(SOURCE), 'wait_for_subscribers': 1, 'start_delay_s': 0.5, 'clock': False,
+        'bag': str(SOURCE), 'wait_for_subscribers': 2, 'start_delay_s': 0.5, 'clock': False,
     }, tmp_path / 'replay1.log')  # fmt: skip
     try:
         out, _ = rec.communicate(timeout=60)
+        out3, _ = rec3.communicate(timeout=60)
     finally:
         first.stop()
-        if rec.poll() is None:
-            rec.kill()
+        for r in (rec, rec3):
+            if r.poll() is None:
+                r.kill()
     assert rec.returncode == 0, out
+    assert rec3.returncode == 0, out3
+    assert len(original) > 3
+    assert _messages(first3) == original[:3]
     assert f'{TOPIC}: {len(original)}' in out
     recorded = BagMessages(recording)
     assert recorded.topics[0].msgtype == 'event_camera_msgs/msg/EventPacket'
