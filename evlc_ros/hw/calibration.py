@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,26 @@ import yaml
 DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
 
 _SOURCE_ROOT = Path(__file__).resolve().parents[2]
+
+
+def pixel_bearing_deg(
+    fx: float, fy: float, cx: float, cy: float, distortion: Sequence[float], u: float, v: float
+) -> float:
+    """Bearing of pixel (u, v) from the optical axis, degrees, positive to the left.
+
+    The one definition for both cameras: with distortion coefficients (OpenCV's model, one of
+    DISTORTION_LENGTHS long) the pixel is undistorted first, which needs its row as well.
+    """
+    if any(distortion):
+        import cv2
+        import numpy as np
+
+        k = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], np.float64)
+        pt = np.array([[[u, v]]], np.float64)
+        x = float(cv2.undistortPoints(pt, k, np.array(distortion, np.float64))[0, 0, 0])
+    else:
+        x = (u - cx) / fx
+    return -math.degrees(math.atan(x))
 
 
 class CalibrationError(ValueError):

@@ -36,18 +36,34 @@ RECENT = 256
 
 @dataclass(frozen=True, slots=True)
 class Intrinsics:
-    """Pinhole intrinsics of the event camera (pixels), enough for a bearing."""
+    """Intrinsics of the event camera (pixels), enough for a bearing.
+
+    ``distortion``: OpenCV's coefficients (k1, k2, p1, p2[, k3, ...]) of a CameraInfo's
+    ``plumb_bob`` or ``rational_polynomial`` model; empty for an ideal pinhole.
+    """
 
     fx: float
     fy: float
     cx: float
     cy: float
+    distortion: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
+        from evlc_ros.hw.calibration import DISTORTION_LENGTHS
+
         if not (self.fx > 0 and self.fy > 0 and math.isfinite(self.fx + self.fy)):
             raise ValueError(f'focal lengths must be finite and > 0, got {self.fx}, {self.fy}')
         if not math.isfinite(self.cx + self.cy):
             raise ValueError(f'principal point must be finite, got {self.cx}, {self.cy}')
+        if len(self.distortion) not in DISTORTION_LENGTHS or not all(
+            math.isfinite(d) for d in self.distortion
+        ):
+            raise ValueError(f'distortion must be {DISTORTION_LENGTHS} finite coefficients, '
+                             f'got {self.distortion}')  # fmt: skip
+
+    def scaled(self, sx: float, sy: float) -> Intrinsics:
+        """The same camera at another resolution (calibrated at one, streaming at another)."""
+        return Intrinsics(self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, self.distortion)
 
     @classmethod
     def from_fov(cls, width: int, height: int, hfov_deg: float) -> Intrinsics:
@@ -59,9 +75,18 @@ class Intrinsics:
         f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
         return cls(f, f, width / 2.0, height / 2.0)
 
-    def bearing_deg(self, x: float) -> float:
-        """Bearing of pixel column ``x`` from the optical axis, degrees, positive left."""
-        return math.degrees(math.atan2(self.cx - x, self.fx))
+    def bearing_deg(self, x: float, y: float | None = None) -> float:
+        """Bearing of pixel (x, y) from the optical axis, degrees, positive left.
+
+        Without distortion only the column matters; with it, ``y`` (default: the principal
+        point's row) takes part in the undistortion.
+        """
+        if not any(self.distortion):
+            return math.degrees(math.atan2(self.cx - x, self.fx))
+        from evlc_ros.hw.calibration import pixel_bearing_deg
+
+        row = self.cy if y is None else y
+        return pixel_bearing_deg(self.fx, self.fy, self.cx, self.cy, self.distortion, x, row)
 
 
 @dataclass(frozen=True)
@@ -417,7 +442,7 @@ class LinkDecoder:
                     data=fr.data,
                     x=x,
                     y=y,
-                    bearing_deg=self._intrinsics.bearing_deg(x),
+                    bearing_deg=self._intrinsics.bearing_deg(x, y),
                     quality=max(0.0, 1.0 - dev / c.tolerance),
                     authenticated=fr.authenticated,
                     leds=len(rows),

@@ -134,7 +134,9 @@ class DecoderNode(Node):
         self, cfg: DecoderNodeConfig, width: int = 1280, height: int = 720
     ) -> LinkDecoder:
         key = load_key(cfg.key_file) if cfg.key_file else None
-        intr = self._intrinsics or Intrinsics.from_fov(width, height, cfg.hfov_deg)
+        intr = self._intrinsics_for(width, height) or Intrinsics.from_fov(
+            width, height, cfg.hfov_deg
+        )
         return LinkDecoder(
             DecoderConfig(
                 width=width, height=height, base_period_us=cfg.base_period_us,
@@ -142,6 +144,16 @@ class DecoderNode(Node):
                 key=key, require_auth=cfg.require_auth, intrinsics=intr,
             )
         )  # fmt: skip
+
+    def _intrinsics_for(self, width: int, height: int) -> Intrinsics | None:
+        """The CameraInfo's intrinsics for a sensor of this size, or None before one came.
+
+        Scaled when the info was for another resolution, as the landmark node does.
+        """
+        intr, size = self._intrinsics, self._info_size
+        if intr is None or size is None or size == (width, height):
+            return intr
+        return intr.scaled(width / size[0], height / size[1])
 
     def _on_change(self, old: DecoderNodeConfig, new: DecoderNodeConfig) -> None:
         c = self._link.config
@@ -159,14 +171,16 @@ class DecoderNode(Node):
 
     # -- data -------------------------------------------------------------------------------
     def _on_info(self, msg: CameraInfo) -> None:
+        before = (self._intrinsics, self._info_size)
         if sensor_size_fits(msg.width, msg.height):
             self._info_size = (int(msg.width), int(msg.height))
         intr = intrinsics_from_camera_info(msg)
-        if intr is not None and intr != self._intrinsics:
+        if intr is not None and (intr, self._info_size) != before:
             # Bearings only: the tracks go on (a new decoder would drop them and cost the
             # stream 20-30 ms at 1280 x 720 when the camera's info comes after its events).
             self._intrinsics = intr
-            self._link.set_intrinsics(intr)
+            c = self._link.config
+            self._link.set_intrinsics(self._intrinsics_for(c.width, c.height))
 
     def _on_packet(self, msg: EventPacket) -> None:
         st = self._stats

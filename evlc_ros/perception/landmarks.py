@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from evlc_ros.hw.calibration import DISTORTION_LENGTHS
+from evlc_ros.hw.calibration import DISTORTION_LENGTHS, pixel_bearing_deg
 
 #: Landmark ids and names, in bit order.
 NAMES: tuple[str, ...] = ('red', 'green', 'blue')
@@ -105,13 +105,7 @@ class Camera:
 
     def bearing_deg(self, u: float, v: float) -> float:
         """Bearing of pixel (u, v) from the optical axis, degrees, positive to the left."""
-        if any(self.distortion):
-            k = np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]], np.float64)
-            pt = np.array([[[u, v]]], np.float64)
-            x = float(cv2.undistortPoints(pt, k, np.array(self.distortion, np.float64))[0, 0, 0])
-        else:
-            x = (u - self.cx) / self.fx
-        return -math.degrees(math.atan(x))
+        return pixel_bearing_deg(self.fx, self.fy, self.cx, self.cy, self.distortion, u, v)
 
 
 @dataclass(frozen=True)

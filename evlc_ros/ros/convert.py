@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from builtin_interfaces.msg import Time
@@ -13,6 +14,7 @@ from evlc_msgs.msg import WorldBody as WorldBodyMsg
 from evlc_msgs.msg import WorldState as WorldStateMsg
 from sensor_msgs.msg import CameraInfo
 
+from evlc_ros.hw.calibration import DISTORTION_LENGTHS
 from evlc_ros.link.decoder import DecodedFrame, Intrinsics
 from evlc_ros.loop.step import Phases
 from evlc_ros.swing.layout import SwingMessage
@@ -52,11 +54,22 @@ def decoded_to_msg(frame: DecodedFrame) -> DecodedFrameMsg:
 
 
 def intrinsics_from_camera_info(info: CameraInfo) -> Intrinsics | None:
-    """Pinhole intrinsics from a CameraInfo's K matrix, or None when it is not calibrated."""
+    """Intrinsics from a CameraInfo's K and D, or None when it is not calibrated.
+
+    D counts for the models OpenCV's undistortion implements (``plumb_bob``,
+    ``rational_polynomial``) when it has a length OpenCV takes; otherwise the pinhole alone.
+    """
     k = list(info.k)
-    if len(k) != 9 or k[0] <= 0 or k[4] <= 0:
+    if len(k) != 9 or not all(math.isfinite(v) for v in k) or k[0] <= 0 or k[4] <= 0:
         return None
-    return Intrinsics(fx=float(k[0]), fy=float(k[4]), cx=float(k[2]), cy=float(k[5]))
+    d = tuple(float(v) for v in info.d)
+    model = str(info.distortion_model)
+    if model not in ('plumb_bob', 'rational_polynomial') or len(d) not in DISTORTION_LENGTHS:
+        d = ()
+    if not all(math.isfinite(v) for v in d):
+        d = ()
+    return Intrinsics(fx=float(k[0]), fy=float(k[4]), cx=float(k[2]), cy=float(k[5]),
+                      distortion=d)  # fmt: skip
 
 
 # ------------------------------------------------------------------------------ time, steps

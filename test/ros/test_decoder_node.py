@@ -214,3 +214,43 @@ def test_debug_image_shows_events_tracks_and_decoded_senders(rclpy_context: Any)
     for f in node._recent_frames:  # a green ring and label at every decoded sender
         x, y = int(f.x), int(f.y)
         assert green[max(y - 16, 0) : y + 17, max(x - 16, 0) : x + 60].sum() > 30
+
+
+def test_bearings_undistort_and_scale_a_camera_info(rclpy_context: Any) -> None:
+    # A CameraInfo with plumb_bob distortion, calibrated at twice the stream's resolution:
+    # the bearings are the undistorted ones of the scaled camera, as the landmark node's.
+    import array
+
+    from event_camera_msgs.msg import EventPacket
+    from sensor_msgs.msg import CameraInfo
+
+    from evlc_ros.hw.calibration import pixel_bearing_deg
+    from evlc_ros.nodes.decoder import DecoderNode
+
+    packets, _ = _stream()
+    node = DecoderNode(context=rclpy_context)
+    try:
+        info = CameraInfo()
+        info.width, info.height = 2 * W, 2 * H
+        info.k = [1000.0, 0.0, 640.0, 0.0, 1000.0, 480.0, 0.0, 0.0, 1.0]
+        info.distortion_model = 'plumb_bob'
+        info.d = [-0.3, 0.1, 0.0, 0.0, 0.0]
+        node._on_info(info)
+        for seq, data in enumerate(packets):
+            msg = EventPacket()
+            msg.width, msg.height, msg.seq, msg.encoding = W, H, seq, 'evt3'
+            msg.events = array.array('B', data)
+            node._on_packet(msg)
+        frames = list(node._recent_frames)
+    finally:
+        node.destroy_node()
+    assert {f.sender for f in frames} == {1, 2, 3}
+    d = (-0.3, 0.1, 0.0, 0.0, 0.0)
+    for f in frames:
+        want = pixel_bearing_deg(500.0, 500.0, 320.0, 240.0, d, f.x, f.y)
+        assert abs(f.bearing_deg - want) < 1e-9
+    # the LED at x = 100 sits far enough out for the distortion to matter
+    far = [f for f in frames if f.x < 150]
+    assert far
+    assert all(abs(f.bearing_deg - pixel_bearing_deg(500, 500, 320, 240, (), f.x, f.y)) > 0.5
+               for f in far)  # fmt: skip
