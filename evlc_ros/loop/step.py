@@ -102,9 +102,21 @@ class StepTiming:
         """Step period in real time: turn, two windows and the decide allowance."""
         return self.turn_ns + 2 * self.window_ns + round(self.decide_s * NS_PER_S)
 
-    def phases(self, start_ns: int) -> Phases:
-        """The phase boundaries of a step that starts (turn begins) at ``start_ns``."""
-        sense = start_ns + self.turn_ns
+    def turn_ns_for(self, turn_deg: float, margin_ns: int = 0) -> int:
+        """A turn phase sized to the largest turn a step asks for (at most ``turn_ns``).
+
+        ``margin_ns`` covers the MOVE's way to the servo (it starts turning when it arrives).
+        """
+        turn = min(max(abs(turn_deg), 0.0), MAX_TURN_DEG)
+        need = math.ceil(turn / self.servo_speed_dps * NS_PER_S) + SETTLE_NS + margin_ns
+        return min(need, self.turn_ns)
+
+    def phases(self, start_ns: int, turn_ns: int | None = None) -> Phases:
+        """The phase boundaries of a step that starts (turn begins) at ``start_ns``.
+
+        ``turn_ns``: the turn phase's length (default the full turn, ``self.turn_ns``).
+        """
+        sense = start_ns + (self.turn_ns if turn_ns is None else turn_ns)
         return Phases(start_ns, sense, sense + self.window_ns, sense + 2 * self.window_ns)
 
     def first_phases(self, start_ns: int) -> Phases:

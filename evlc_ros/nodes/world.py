@@ -53,6 +53,7 @@ from evlc_ros.world.world import (
     StepRecord,
     WorldConfig,
     WorldRun,
+    commanded_turn_ns,
     compare_observations,
     decision_times,
     score_links,
@@ -97,6 +98,15 @@ class WorldNodeConfig:
     slice_tail_ms: float = param(
         5.0, "real time: a window's last slice, ms; those before it double up to slice_ms (0: "
         'all slice_ms)', min_value=0.0, max_value=10_000.0, read_only=True,
+    )  # fmt: skip
+    turn_phase: str = param(
+        'full', "real time: the turn phase lasts a full 30-degree turn ('full') or the largest "
+        "turn this step's commands ask for plus turn_margin_ms ('commands')",
+        choices=('full', 'commands'), read_only=True,
+    )  # fmt: skip
+    turn_margin_ms: float = param(
+        5.0, "real time, turn_phase 'commands': allowance for the MOVE's way to the servo, ms",
+        min_value=0.0, max_value=1000.0, read_only=True,
     )  # fmt: skip
     sense_lead_ms: float = param(
         50.0, 'real time: ask for the RGB frame of sense this long before it (the camera renders '
@@ -364,22 +374,27 @@ class WorldNode(Node):
             servo.set_angle(run.angles[n - 1])
         # Real time: step 0 senses at once, so it starts a lead later for its frame's render.
         t = self._now_ns() + (0 if self._cfg.lockstep else self._sense_lead_ns)
+        counts: dict[int, int] = {}
         for k in range(self._cfg.steps + 1):
             if self._stop.is_set():
                 return
             wall0 = time.monotonic()
             with self._lock:
+                targets = {n: v for n, (_, v) in self._commands.items()}
+                fresh = all(self._commands[n][0] > counts[n] for n in self._robots) if k else False
                 commands = {n: c for n, (c, _) in self._commands.items()}
                 self._obs = {}
                 self._obs_t = {}
-            phases = timing.first_phases(t) if k == 0 else timing.phases(t)
+            if k == 0:
+                phases = timing.first_phases(t)
+            else:
+                phases = timing.phases(t, self._turn_ns(targets, fresh))
+            counts = commands
             record = self._step(episode, k, phases)
+            decide_ns = round(timing.decide_s * 1e9)
             if not self._cfg.lockstep:
                 # Real time: the robots have until the next step's start to decide.
-                end = phases.start + timing.period_ns
-                if k == 0:
-                    end = phases.exchange_end + round(timing.decide_s * 1e9)
-                self._set_time(end)
+                self._set_time(phases.exchange_end + decide_ns)
             # Decide: the observation and the next command of every robot.
             self._wait('observation', lambda n, k=k: self._obs_step(n) == k, record)
             self._wait('command', lambda n, c=commands: self._commands[n][0] > c[n], record)
@@ -388,9 +403,20 @@ class WorldNode(Node):
             if not self._cfg.lockstep:
                 self._decided(record, phases)
             self._emit(record)
-            t = phases.exchange_end if self._cfg.lockstep else phases.start + timing.period_ns
-            if not self._cfg.lockstep and k == 0:
-                t = phases.exchange_end + round(timing.decide_s * 1e9)
+            t = phases.exchange_end if self._cfg.lockstep else phases.exchange_end + decide_ns
+
+    def _turn_ns(self, targets: dict[int, float], fresh: bool) -> int | None:
+        """Real time, ``turn_phase`` 'commands': the turn phase this step's commands need.
+
+        None (the full turn) in lockstep, with ``turn_phase`` 'full', or when some robot's
+        command for this step has not come (it may still turn by up to 30 degrees).
+        """
+        cfg = self._params.config
+        if self._cfg.lockstep or cfg.turn_phase != 'commands' or not fresh:
+            return None
+        angles = [float(self._run.angles[n - 1]) for n in self._robots]
+        wanted = [targets[n] for n in self._robots]
+        return commanded_turn_ns(self._cfg.timing, angles, wanted, round(cfg.turn_margin_ms * 1e6))
 
     @property
     def _sense_lead_ns(self) -> int:
@@ -471,7 +497,10 @@ class WorldNode(Node):
         lead = self._sense_lead_ns
         if lead <= 0:
             return None
-        self._set_time(ph.sense - lead)
+        # A short turn phase (turn_phase 'commands') leaves less than the lead: ask once the
+        # MOVEs can have arrived.
+        margin = round(self._params.config.turn_margin_ms * 1e6)
+        self._set_time(max(ph.sense - lead, min(ph.start + margin, ph.sense)))
         run = self._run
         if k == 0:
             state = run.state(Phase.SENSE, ph.sense, ph.sense)

@@ -326,6 +326,20 @@ def decision_times(
     return out
 
 
+def commanded_turn_ns(
+    timing: StepTiming, angles: Sequence[float], targets: Sequence[float], margin_ns: int
+) -> int:
+    """Real time, ``turn_phase`` 'commands': the turn phase the step's commands need.
+
+    The largest turn from the turntables' ``angles`` to their commanded ``targets`` (as the
+    servo reaches them: 0..180 degrees), at the servo's speed, plus ``margin_ns`` for the
+    MOVE's way to the servo; never longer than a full turn.
+    """
+    reached = _reached(list(targets))
+    turn = float(np.max(np.abs(reached - np.asarray(angles, np.float64)))) if len(targets) else 0.0
+    return timing.turn_ns_for(turn, margin_ns)
+
+
 def _reached(angles: npt.ArrayLike) -> FloatArray:
     """The angles a turntable reaches for commanded ones: 0..180 degrees, like the servo."""
     return np.clip(np.asarray(angles, np.float64), L.ANGLE_MIN_DEG, L.ANGLE_MAX_DEG)

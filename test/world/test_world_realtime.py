@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -107,3 +108,24 @@ def test_a_decision_is_the_first_command_after_the_exchange_window_began() -> No
     }  # fmt: skip
     # A robot without this step's observation is not asked about.
     assert decision_times({}, commands, ph) == {}
+
+
+def test_a_turn_phase_sized_to_the_commands() -> None:
+    from evlc_ros.world.world import commanded_turn_ns
+
+    timing = StepTiming()  # 300 deg/s: a full 30-degree turn is 100 ms, + 1 ms settle
+    assert timing.turn_ns == 101 * MS
+    margin = 5 * MS
+    # the largest turn counts: 15 degrees is 50 ms
+    assert commanded_turn_ns(timing, [90.0, 40.0, 120.0], [95.0, 25.0, 120.0], margin) == (
+        50 * MS + 1 * MS + margin
+    )
+    # holding still: the settle and the margin only
+    assert commanded_turn_ns(timing, [90.0, 40.0], [90.0, 40.0], margin) == 6 * MS
+    # a target beyond the travel turns only to its end (180), and never past a full turn
+    assert commanded_turn_ns(timing, [170.0], [200.0], 0) == math.ceil(10 / 300 * 1e9) + MS
+    assert commanded_turn_ns(timing, [0.0], [90.0], margin) == timing.turn_ns
+    ph = timing.phases(0, 6 * MS)
+    assert ph.sense == 6 * MS
+    assert ph.exchange_end - ph.sense == 2 * timing.window_ns
+    assert timing.phases(0).sense == timing.turn_ns
