@@ -37,6 +37,9 @@ from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
 from evlc_ros.ros.qos import EVENTS, RELIABLE_EVENTS
 
+#: Packets one callback takes from the queue behind the one it was called with.
+MAX_BACKLOG = 100
+
 
 @dataclass(frozen=True)
 class DecoderNodeConfig:
@@ -101,7 +104,9 @@ class DecoderNode(Node):
         self._pub = self.create_publisher(DecodedFrameArray, 'vlc/frames', 100)
         self._debug_pub = self.create_publisher(Image, 'vlc/debug_image', 2)
         qos = RELIABLE_EVENTS if self._params.config.events_reliable else EVENTS
-        self.create_subscription(EventPacket, 'event_camera/events', self._on_packet, qos)
+        self._events_sub = self.create_subscription(
+            EventPacket, 'event_camera/events', self._on_packets, qos
+        )
         self.create_subscription(CameraInfo, 'event_camera/camera_info', self._on_info, 10)
         self._debug_timer = None
         self._set_debug_timer(self._params.config)
@@ -181,6 +186,23 @@ class DecoderNode(Node):
             self._intrinsics = intr
             c = self._link.config
             self._link.set_intrinsics(self._intrinsics_for(c.width, c.height))
+
+    def _on_packets(self, msg: EventPacket) -> None:
+        """The subscription's callback: this packet, then those already queued behind it.
+
+        An executor wake-up costs about 0.3 ms of CPU a message here (a third of the node's
+        time at 1000 packets/s), so a decoder that fell behind takes its backlog in one wake-up
+        (up to MAX_BACKLOG packets) and catches up sooner; one that keeps up finds none.
+        """
+        self._on_packet(msg)
+        handle = self._events_sub.handle
+        for _ in range(MAX_BACKLOG):
+            with handle:
+                got = handle.take_message(EventPacket, False)
+            if got is None:
+                return
+            self._stats['backlog_taken'] += 1
+            self._on_packet(got[0])
 
     def _on_packet(self, msg: EventPacket) -> None:
         st = self._stats

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -424,8 +425,16 @@ def test_event_publisher_restarts_seq_per_stream_and_survives_an_unforeseen_erro
     ex.add_node(node)
     ex.add_node(viewer)
     try:
+
+        def drained() -> None:  # every packet that is coming has come: 0.3 s without one
+            quiet_since, n = time.monotonic(), len(seqs)
+            while time.monotonic() - quiet_since < 0.3:
+                ex.spin_once(timeout_sec=0.05)
+                if len(seqs) != n:
+                    quiet_since, n = time.monotonic(), len(seqs)
+
         spin_until(lambda: node._state == 'finished', ex, 20.0, 'the first stream')
-        ex.spin_once(timeout_sec=0.3)  # best effort: the last ones in flight, if any
+        drained()
         first = list(seqs)
         n_first = node._packets
         assert n_first > 3
@@ -446,7 +455,7 @@ def test_event_publisher_restarts_seq_per_stream_and_survives_an_unforeseen_erro
         monkeypatch.undo()
         node.set_parameters([Parameter('from_file', value=str(raw))])
         spin_until(lambda: node._state == 'finished', ex, 20.0, 'the stream after it')
-        ex.spin_once(timeout_sec=0.3)
+        drained()
     finally:
         ex.shutdown()
         viewer.destroy_node()

@@ -254,3 +254,44 @@ def test_bearings_undistort_and_scale_a_camera_info(rclpy_context: Any) -> None:
     assert far
     assert all(abs(f.bearing_deg - pixel_bearing_deg(500, 500, 320, 240, (), f.x, f.y)) > 0.5
                for f in far)  # fmt: skip
+
+
+def test_a_backlog_is_taken_in_one_wake_up(rclpy_context: Any) -> None:
+    # Packets queued behind the one a callback gets are taken by that callback: a decoder that
+    # fell behind pays one executor wake-up for its backlog, not one per packet.
+    import array
+
+    import rclpy
+    from event_camera_msgs.msg import EventPacket
+    from rclpy.executors import SingleThreadedExecutor
+
+    from evlc_ros.nodes.decoder import DecoderNode
+    from evlc_ros.ros.qos import EVENTS
+
+    packets, ev = _stream()
+    node = DecoderNode(context=rclpy_context)
+    source = rclpy.create_node('backlog_source', context=rclpy_context)
+    pub = source.create_publisher(EventPacket, 'event_camera/events', EVENTS)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    try:
+        spin_until(lambda: pub.get_subscription_count() > 0, ex, 10.0, 'the decoder to match')
+        for seq, data in enumerate(packets):
+            msg = EventPacket()
+            msg.width, msg.height, msg.seq, msg.encoding = W, H, seq, 'evt3'
+            msg.events = array.array('B', data)
+            pub.publish(msg)
+        time.sleep(0.5)  # all of them queued at the decoder
+        # spin one callback at a time until the first packet is in: that callback took all
+        spin_until(lambda: node._stats['packets'] > 0, ex, 10.0, 'the first packet')
+        st = dict(node._stats)
+    finally:
+        ex.shutdown()
+        source.destroy_node()
+        node.destroy_node()
+    assert len(packets) > 5
+    assert st['packets'] == len(packets)
+    assert st['backlog_taken'] == len(packets) - 1
+    assert st.get('lost_packets', 0) == 0
+    offline = LinkDecoder(DecoderConfig(width=W, height=H, base_period_us=100))
+    assert st['frames'] == len(offline.feed(ev))
