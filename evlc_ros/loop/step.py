@@ -107,6 +107,8 @@ class StepTiming:
 
         ``margin_ns`` covers the MOVE's way to the servo (it starts turning when it arrives).
         """
+        if not math.isfinite(turn_deg):
+            return self.turn_ns
         turn = min(max(abs(turn_deg), 0.0), MAX_TURN_DEG)
         need = math.ceil(turn / self.servo_speed_dps * NS_PER_S) + SETTLE_NS + margin_ns
         return min(need, self.turn_ns)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from event_camera_msgs.msg import EventPacket
 from evlc_msgs.msg import DecodedFrameArray
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
@@ -89,6 +90,7 @@ class DecoderNode(Node):
         self._params = ParamBinding(self, DecoderNodeConfig, self._on_change, self._check)
         self._intrinsics: Intrinsics | None = None
         self._info_size: tuple[int, int] | None = None  # from the event camera's CameraInfo
+        self._intr_size: tuple[int, int] | None = None  # the size of the one with _intrinsics
         self._evt3: Evt3Decoder | None = None
         self._link = self._make_decoder(self._params.config)
         self._warm_up()
@@ -155,7 +157,7 @@ class DecoderNode(Node):
 
         Scaled when the info was for another resolution, as the landmark node does.
         """
-        intr, size = self._intrinsics, self._info_size
+        intr, size = self._intrinsics, self._intr_size  # the size its K was calibrated at
         if intr is None or size is None or size == (width, height):
             return intr
         return intr.scaled(width / size[0], height / size[1])
@@ -176,14 +178,16 @@ class DecoderNode(Node):
 
     # -- data -------------------------------------------------------------------------------
     def _on_info(self, msg: CameraInfo) -> None:
-        before = (self._intrinsics, self._info_size)
-        if sensor_size_fits(msg.width, msg.height):
-            self._info_size = (int(msg.width), int(msg.height))
+        size = (
+            (int(msg.width), int(msg.height)) if sensor_size_fits(msg.width, msg.height) else None
+        )
+        if size is not None:
+            self._info_size = size  # for packets without a size, calibrated or not
         intr = intrinsics_from_camera_info(msg)
-        if intr is not None and (intr, self._info_size) != before:
+        if intr is not None and (intr, size) != (self._intrinsics, self._intr_size):
             # Bearings only: the tracks go on (a new decoder would drop them and cost the
             # stream 20-30 ms at 1280 x 720 when the camera's info comes after its events).
-            self._intrinsics = intr
+            self._intrinsics, self._intr_size = intr, size
             c = self._link.config
             self._link.set_intrinsics(self._intrinsics_for(c.width, c.height))
 
@@ -195,10 +199,13 @@ class DecoderNode(Node):
         (up to MAX_BACKLOG packets) and catches up sooner; one that keeps up finds none.
         """
         self._on_packet(msg)
-        handle = self._events_sub.handle
+        sub = self._events_sub
         for _ in range(MAX_BACKLOG):
-            with handle:
-                got = handle.take_message(EventPacket, False)
+            try:
+                with sub.handle:  # (the executor's hold on it ended before this callback)
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+            except InvalidHandle:  # destroyed meanwhile (node going down)
+                return
             if got is None:
                 return
             self._stats['backlog_taken'] += 1
@@ -211,7 +218,9 @@ class DecoderNode(Node):
             gap = int(msg.seq) - self._last_seq - 1
             if gap > 0:
                 st['lost_packets'] += gap
-            elif gap < -1:  # the stream restarted: nothing before it belongs to it
+            elif gap < -1 or int(msg.seq) == 0:
+                # the stream restarted (a seq back to 0 after a one-packet stream is one too):
+                # nothing before it belongs to it
                 st['stream_restarts'] += 1
                 self._evt3 = None
         self._last_seq = int(msg.seq)

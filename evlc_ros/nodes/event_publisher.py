@@ -249,7 +249,10 @@ class EventPublisherNode(Node):
             self.get_logger().error(str(exc))
         except Exception as exc:
             # The worker must not end unreported (an SDK or a source failing in a way nobody
-            # foresaw): say so and wait for a new from_file, as for a source error.
+            # foresaw): say so and wait for a new from_file, as for a source error. Not when it
+            # was being stopped (a publish failing as the node goes down).
+            if stop.is_set():
+                return
             self._state = 'error'
             self._last_error = f'event source failed: {type(exc).__name__}: {exc}'
             self.get_logger().error(self._last_error)

@@ -15,11 +15,11 @@ from evlc_msgs.msg import Step
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from evlc_ros.loop.step import namespace
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
+from evlc_ros.ros.qos import RELIABLE_10
 
 
 @dataclass(frozen=True)
@@ -45,9 +45,7 @@ class PolicySwapNode(Node):
             for n in range(1, cfg.robots + 1)
         }
         self._done = False
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE)  # fmt: skip
-        self.create_subscription(Step, '/step', self._on_step, qos)
+        self.create_subscription(Step, '/step', self._on_step, RELIABLE_10)
 
     def _on_step(self, msg: Step) -> None:
         cfg = self._params.config

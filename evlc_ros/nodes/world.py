@@ -374,22 +374,27 @@ class WorldNode(Node):
             servo.set_angle(run.angles[n - 1])
         # Real time: step 0 senses at once, so it starts a lead later for its frame's render.
         t = self._now_ns() + (0 if self._cfg.lockstep else self._sense_lead_ns)
-        counts: dict[int, int] = {}
+        prev: Phases | None = None
         for k in range(self._cfg.steps + 1):
             if self._stop.is_set():
                 return
             wall0 = time.monotonic()
             with self._lock:
                 targets = {n: v for n, (_, v) in self._commands.items()}
-                fresh = all(self._commands[n][0] > counts[n] for n in self._robots) if k else False
+                # this step's command of every robot: it came after the last step's exchange
+                # window began (as decision_times counts it), not a late one of the step before
+                fresh = prev is not None and all(
+                    bool(self._cmd_t[n]) and self._cmd_t[n][-1] >= prev.identify_end
+                    for n in self._robots
+                )
                 commands = {n: c for n, (c, _) in self._commands.items()}
                 self._obs = {}
                 self._obs_t = {}
             if k == 0:
                 phases = timing.first_phases(t)
             else:
-                phases = timing.phases(t, self._turn_ns(targets, fresh))
-            counts = commands
+                phases = timing.phases(t, self._turn_ns(targets, fresh, t))
+            prev = phases
             record = self._step(episode, k, phases)
             decide_ns = round(timing.decide_s * 1e9)
             if not self._cfg.lockstep:
@@ -405,7 +410,7 @@ class WorldNode(Node):
             self._emit(record)
             t = phases.exchange_end if self._cfg.lockstep else phases.exchange_end + decide_ns
 
-    def _turn_ns(self, targets: dict[int, float], fresh: bool) -> int | None:
+    def _turn_ns(self, targets: dict[int, float], fresh: bool, start_ns: int) -> int | None:
         """Real time, ``turn_phase`` 'commands': the turn phase this step's commands need.
 
         None (the full turn) in lockstep, with ``turn_phase`` 'full', or when some robot's
@@ -414,7 +419,8 @@ class WorldNode(Node):
         cfg = self._params.config
         if self._cfg.lockstep or cfg.turn_phase != 'commands' or not fresh:
             return None
-        angles = [float(self._run.angles[n - 1]) for n in self._robots]
+        # where the turntables are when the step starts (one may still be finishing a turn)
+        angles = [self.servos[n].angle_at(start_ns / 1e9) for n in self._robots]
         wanted = [targets[n] for n in self._robots]
         return commanded_turn_ns(self._cfg.timing, angles, wanted, round(cfg.turn_margin_ms * 1e6))
 
@@ -497,10 +503,13 @@ class WorldNode(Node):
         lead = self._sense_lead_ns
         if lead <= 0:
             return None
-        # A short turn phase (turn_phase 'commands') leaves less than the lead: ask once the
-        # MOVEs can have arrived.
-        margin = round(self._params.config.turn_margin_ms * 1e6)
-        self._set_time(max(ph.sense - lead, min(ph.start + margin, ph.sense)))
+        ask = ph.sense - lead
+        cfg = self._params.config
+        if k > 0 and cfg.turn_phase == 'commands':
+            # A short turn phase leaves less than the lead: ask once the MOVEs can have come.
+            margin = round(cfg.turn_margin_ms * 1e6)
+            ask = max(ask, min(ph.start + margin, ph.sense))
+        self._set_time(ask)
         run = self._run
         if k == 0:
             state = run.state(Phase.SENSE, ph.sense, ph.sense)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -335,6 +336,8 @@ def commanded_turn_ns(
     servo reaches them: 0..180 degrees), at the servo's speed, plus ``margin_ns`` for the
     MOVE's way to the servo; never longer than a full turn.
     """
+    if not all(math.isfinite(v) for v in (*targets, *angles)):
+        return timing.turn_ns  # a command the turntable refuses: assume nothing
     reached = _reached(list(targets))
     turn = float(np.max(np.abs(reached - np.asarray(angles, np.float64)))) if len(targets) else 0.0
     return timing.turn_ns_for(turn, margin_ns)

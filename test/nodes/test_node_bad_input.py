@@ -230,5 +230,8 @@ def test_decoder_keeps_its_fresh_decoder_for_the_first_packet(rclpy_context: Any
         node._on_packet(_packet(640, 480, 1))
         assert node._link is not second
         assert (node._link.config.width, node._link.config.height) == (640, 480)
+        node._on_packet(_packet(640, 480, 0))  # back to 0: a restart
+        node._on_packet(_packet(640, 480, 0))  # a stream of one packet, then a new one
+        assert node._stats['stream_restarts'] == 3
     finally:
         node.destroy_node()

@@ -129,3 +129,12 @@ def test_a_turn_phase_sized_to_the_commands() -> None:
     assert ph.sense == 6 * MS
     assert ph.exchange_end - ph.sense == 2 * timing.window_ns
     assert timing.phases(0).sense == timing.turn_ns
+
+
+def test_a_turn_phase_for_a_command_the_turntable_refuses_is_the_full_one() -> None:
+    from evlc_ros.world.world import commanded_turn_ns
+
+    timing = StepTiming()
+    assert commanded_turn_ns(timing, [90.0, 40.0], [float('nan'), 40.0], 0) == timing.turn_ns
+    assert commanded_turn_ns(timing, [90.0], [float('inf')], 0) == timing.turn_ns
+    assert timing.turn_ns_for(float('nan')) == timing.turn_ns
