@@ -125,11 +125,7 @@ class EventPublisherConfig:
     def __post_init__(self) -> None:
         if len(self.roi) % 4:
             raise ValueError('roi needs x, y, width, height per window')
-        if (
-            self.camerainfo_url
-            and self.camera_info_url
-            and (self.camerainfo_url != self.camera_info_url)
-        ):
+        if self.camerainfo_url and self.camera_info_url not in ('', self.camerainfo_url):
             raise ValueError('camerainfo_url and camera_info_url name different calibrations')
 
     @property

@@ -396,10 +396,12 @@ class WorldNode(Node):
                 phases = timing.phases(t, self._turn_ns(targets, fresh, t))
             prev = phases
             record = self._step(episode, k, phases)
-            decide_ns = round(timing.decide_s * 1e9)
+            # Lockstep: the next step starts where this one's windows end; real time: after the
+            # decide allowance, which the robots have to decide.
+            t = phases.exchange_end
             if not self._cfg.lockstep:
-                # Real time: the robots have until the next step's start to decide.
-                self._set_time(phases.exchange_end + decide_ns)
+                t += round(timing.decide_s * 1e9)
+                self._set_time(t)
             # Decide: the observation and the next command of every robot.
             self._wait('observation', lambda n, k=k: self._obs_step(n) == k, record)
             self._wait('command', lambda n, c=commands: self._commands[n][0] > c[n], record)
@@ -408,7 +410,6 @@ class WorldNode(Node):
             if not self._cfg.lockstep:
                 self._decided(record, phases)
             self._emit(record)
-            t = phases.exchange_end if self._cfg.lockstep else phases.exchange_end + decide_ns
 
     def _turn_ns(self, targets: dict[int, float], fresh: bool, start_ns: int) -> int | None:
         """Real time, ``turn_phase`` 'commands': the turn phase this step's commands need.

@@ -63,10 +63,11 @@ def intrinsics_from_camera_info(info: CameraInfo) -> Intrinsics | None:
     if len(k) != 9 or not all(math.isfinite(v) for v in k) or k[0] <= 0 or k[4] <= 0:
         return None
     d = tuple(float(v) for v in info.d)
-    model = str(info.distortion_model)
-    if model not in ('plumb_bob', 'rational_polynomial') or len(d) not in DISTORTION_LENGTHS:
-        d = ()
-    if not all(math.isfinite(v) for v in d):
+    if (
+        str(info.distortion_model) not in ('plumb_bob', 'rational_polynomial')
+        or len(d) not in DISTORTION_LENGTHS
+        or not all(math.isfinite(v) for v in d)
+    ):
         d = ()
     return Intrinsics(fx=float(k[0]), fy=float(k[4]), cx=float(k[2]), cy=float(k[5]),
                       distortion=d)  # fmt: skip

@@ -45,6 +45,18 @@ def _stream() -> tuple[list[bytes], np.ndarray]:
     return packets, ev
 
 
+def _packet_msg(seq: int, data: bytes) -> Any:
+    """One of ``_stream``'s packets as the EventPacket a driver sends."""
+    import array
+
+    from event_camera_msgs.msg import EventPacket
+
+    msg = EventPacket()
+    msg.width, msg.height, msg.seq, msg.encoding = W, H, seq, 'evt3'
+    msg.events = array.array('B', data)
+    return msg
+
+
 def test_decoder_node_matches_the_offline_decoder(rclpy_context: Any) -> None:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -124,9 +136,7 @@ def test_decoder_node_matches_the_offline_decoder(rclpy_context: Any) -> None:
 def test_bearings_follow_a_camera_info_that_comes_mid_stream(rclpy_context: Any) -> None:
     # A calibrated CameraInfo after the first packets: the frames from then on take their
     # bearings from its K, and the tracks go on (no new decoder, no frame lost to it).
-    import array
 
-    from event_camera_msgs.msg import EventPacket
     from sensor_msgs.msg import CameraInfo
 
     from evlc_ros.link.decoder import Intrinsics
@@ -147,10 +157,7 @@ def test_bearings_follow_a_camera_info_that_comes_mid_stream(rclpy_context: Any)
                 info.k = [500.0, 0.0, 300.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0]
                 node._on_info(info)
                 assert node._link is link
-            msg = EventPacket()
-            msg.width, msg.height, msg.seq, msg.encoding = W, H, seq, 'evt3'
-            msg.events = array.array('B', data)
-            node._on_packet(msg)
+            node._on_packet(_packet_msg(seq, data))
         after = list(node._recent_frames)[len(before) :]
     finally:
         node.destroy_node()
@@ -167,10 +174,8 @@ def test_bearings_follow_a_camera_info_that_comes_mid_stream(rclpy_context: Any)
 
 
 def test_debug_image_shows_events_tracks_and_decoded_senders(rclpy_context: Any) -> None:
-    import array
 
     import rclpy
-    from event_camera_msgs.msg import EventPacket
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import Image
 
@@ -187,10 +192,7 @@ def test_debug_image_shows_events_tracks_and_decoded_senders(rclpy_context: Any)
     ex.add_node(viewer)
     try:
         for seq, data in enumerate(packets[:-2]):
-            msg = EventPacket()
-            msg.width, msg.height, msg.seq, msg.encoding = W, H, seq, 'evt3'
-            msg.events = array.array('B', data)
-            node._on_packet(msg)
+            node._on_packet(_packet_msg(seq, data))
         assert node._recent_frames
 
         def shown() -> bool:
@@ -219,9 +221,7 @@ def test_debug_image_shows_events_tracks_and_decoded_senders(rclpy_context: Any)
 def test_bearings_undistort_and_scale_a_camera_info(rclpy_context: Any) -> None:
     # A CameraInfo with plumb_bob distortion, calibrated at twice the stream's resolution:
     # the bearings are the undistorted ones of the scaled camera, as the landmark node's.
-    import array
 
-    from event_camera_msgs.msg import EventPacket
     from sensor_msgs.msg import CameraInfo
 
     from evlc_ros.hw.calibration import pixel_bearing_deg
@@ -237,10 +237,7 @@ def test_bearings_undistort_and_scale_a_camera_info(rclpy_context: Any) -> None:
         info.d = [-0.3, 0.1, 0.0, 0.0, 0.0]
         node._on_info(info)
         for seq, data in enumerate(packets):
-            msg = EventPacket()
-            msg.width, msg.height, msg.seq, msg.encoding = W, H, seq, 'evt3'
-            msg.events = array.array('B', data)
-            node._on_packet(msg)
+            node._on_packet(_packet_msg(seq, data))
         frames = list(node._recent_frames)
     finally:
         node.destroy_node()
@@ -259,7 +256,6 @@ def test_bearings_undistort_and_scale_a_camera_info(rclpy_context: Any) -> None:
 def test_a_backlog_is_taken_in_one_wake_up(rclpy_context: Any) -> None:
     # Packets queued behind the one a callback gets are taken by that callback: a decoder that
     # fell behind pays one executor wake-up for its backlog, not one per packet.
-    import array
 
     import rclpy
     from event_camera_msgs.msg import EventPacket
@@ -277,10 +273,7 @@ def test_a_backlog_is_taken_in_one_wake_up(rclpy_context: Any) -> None:
     try:
         spin_until(lambda: pub.get_subscription_count() > 0, ex, 10.0, 'the decoder to match')
         for seq, data in enumerate(packets):
-            msg = EventPacket()
-            msg.width, msg.height, msg.seq, msg.encoding = W, H, seq, 'evt3'
-            msg.events = array.array('B', data)
-            pub.publish(msg)
+            pub.publish(_packet_msg(seq, data))
         time.sleep(0.5)  # all of them queued at the decoder
         # spin one callback at a time until the first packet is in: that callback took all
         spin_until(lambda: node._stats['packets'] > 0, ex, 10.0, 'the first packet')
