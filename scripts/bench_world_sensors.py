@@ -46,7 +46,8 @@ def layouts(seed: int, n: int) -> Iterator[tuple[int, WorldState]]:
                                                              int(rng.integers(0, 8)), 0))))
             for r in robots
         )  # fmt: skip
-        yield k, WorldState(0, k, Phase.WINDOW, t, t + TIMING.window_ns, seed, robots, lms, leds)
+        end = t + TIMING.exchange_window_ns
+        yield k, WorldState(0, k, Phase.WINDOW, t, end, seed, robots, lms, leds)
         t += TIMING.period_ns
 
 
@@ -117,7 +118,8 @@ def bench_events(n: int, seed: int, model: str) -> None:
     print(
         f'  events per window: mean {np.mean(nev):.0f}, p95 {np.percentile(nev, 95):.0f}; '
         f'simulate(): {c.mean():.1f} ms CPU mean, p95 {np.percentile(c, 95):.1f} ms per '
-        f'robot per {TIMING.window_ns / 1e6:.1f} ms window; {3 * c.mean():.1f} ms for 3 robots'
+        f'robot per {TIMING.exchange_window_ns / 1e6:.1f} ms window; '
+        f'{3 * c.mean():.1f} ms for 3 robots'
     )
 
 

@@ -348,7 +348,7 @@ def add_graph_arguments(p: argparse.ArgumentParser) -> None:
         '--latency-s',
         type=float,
         default=0.005,
-        help='per-window latency allowance of the step timing',
+        help="the step timing's latency allowance for frame 2 in the exchange window",
     )
     p.add_argument(
         '--realtime', action='store_true', help='sim: real time instead of the lockstep sim clock'

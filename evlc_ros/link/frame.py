@@ -4,7 +4,9 @@ ROS-free. The byte layout (big-endian, see docs/protocol.md):
 
     offset   size  field
     0        1     header: version (3 bits, = 1) | auth (1 bit) | payload flags (4 bits)
-                   payload flags: bit 0 = Swing payload present, bit 1 = bytes present
+                   payload flags: bit 0 = Swing payload present, bit 1 = bytes present;
+                   0 = a beacon: sender and sequence number only (a step's frame 1, which
+                   only identifies the sender, docs/loop.md)
     1        N     sender ID, N = id_bytes (FrameFormat, default 1: 256 robots)
     1+N      2     sequence number
     3+N      4     Swing payload (if flagged): SwingMessage.to_bits(), 28 bits used
@@ -93,7 +95,7 @@ class Frame:
         sender: sender ID.
         seq: sequence number, 0 .. 2^16 - 1.
         swing: the typed Simple Swing payload, or None.
-        data: generic bytes (0..255 of them).
+        data: generic bytes (0..255 of them). Neither: a beacon (sender and seq only).
         authenticated: set by :func:`unpack` when a MAC was present and valid; ignored by
             :func:`pack`, which adds a MAC whenever it is given a key.
     """
@@ -103,6 +105,11 @@ class Frame:
     swing: SwingMessage | None = None
     data: bytes = b''
     authenticated: bool = field(default=False, compare=False)
+
+    @property
+    def beacon(self) -> bool:
+        """Whether the frame carries no payload: it only says who sends it."""
+        return self.swing is None and not self.data
 
 
 def _mac(key: bytes, body: bytes) -> bytes:
@@ -122,8 +129,6 @@ def pack(frame: Frame, fmt: FrameFormat = FrameFormat(), key: bytes | None = Non
     if len(frame.data) > MAX_DATA_BYTES:
         raise ValueError(f'at most {MAX_DATA_BYTES} data bytes, got {len(frame.data)}')
     flags = (_FLAG_SWING if frame.swing is not None else 0) | (_FLAG_BYTES if frame.data else 0)
-    if not flags:
-        raise ValueError('a frame carries a Swing payload, bytes, or both')
     header = (PROTOCOL_VERSION << 5) | (_AUTH_BIT if key is not None else 0) | flags
     body = bytearray([header])
     body += frame.sender.to_bytes(fmt.id_bytes, 'big')
@@ -150,7 +155,7 @@ def frame_length(head: bytes, fmt: FrameFormat = FrameFormat()) -> int | None:
     if header >> 5 != PROTOCOL_VERSION:
         raise FrameError(Reason.VERSION, f'header 0x{header:02x}')
     flags = header & 0x0F
-    if flags == 0 or flags & ~(_FLAG_SWING | _FLAG_BYTES):
+    if flags & ~(_FLAG_SWING | _FLAG_BYTES):
         raise FrameError(Reason.FLAGS, f'header 0x{header:02x}')
     n = 1 + fmt.id_bytes + 2
     if flags & _FLAG_SWING:

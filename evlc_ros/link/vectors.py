@@ -31,6 +31,7 @@ _CASES: list[tuple[str, int, int, tuple[float, int, int] | None, bytes, int, boo
     ('swing_and_bytes', 9, 4242, (30.0, 0b010, 0b1), bytes(range(8)), 1, False, 50),
     ('wide_id', 4660, 77, (120.0, 0b001, 0), b'', 2, False, 100),
     ('authenticated', 5, 300, (45.0, 0b100, 0b1000), b'', 1, True, 100),
+    ('beacon', 2, 4100, None, b'', 1, False, 100),
 ]
 
 

@@ -60,13 +60,14 @@ class Frame:
         sender: sender robot number (1..N) carried in the frame.
         seq: the frame's sequence number (not used for the observation; kept for logs).
         bearing_deg: where the sender's LEDs are seen, degrees, positive to the left.
-        payload: the frame's task payload.
+        payload: the frame's task payload; None for a beacon (a step's frame 1), which
+            gives a sighting only.
     """
 
     sender: int
     seq: int
     bearing_deg: float
-    payload: SwingMessage
+    payload: SwingMessage | None
 
 
 @dataclass(frozen=True, slots=True)
@@ -207,7 +208,9 @@ class StepAssembler:
                 self.counters['own_frames'] += 1  # a reflection of our own LEDs
             elif not 1 <= f.sender <= self.n_robots:
                 self.counters['foreign_frames'] += 1
-            elif not (math.isfinite(f.bearing_deg) and math.isfinite(f.payload.angle_deg)):
+            elif not math.isfinite(f.bearing_deg) or (
+                f.payload is not None and not math.isfinite(f.payload.angle_deg)
+            ):
                 self.counters['non_finite_frames'] += 1  # no observation can hold it
             else:
                 kept.append(f)
@@ -337,7 +340,7 @@ class StepAssembler:
                 continue
             for f in frames:
                 bearings.setdefault(f.sender, []).append(float(f.bearing_deg))
-                if window == 'exchange':
+                if window == 'exchange' and f.payload is not None:
                     exchange[f.sender] = f.payload  # the last one decoded wins
         ident = self.mode.identifies
         mean = {s: _mean(b) for s, b in sorted(bearings.items())}

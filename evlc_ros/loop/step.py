@@ -23,6 +23,8 @@ NS_PER_US = 1_000
 #: Bytes of the longest frame the robots send: version/flags 1, sender 1, seq 2, swing 4,
 #: CRC 4 (docs/protocol.md); an authenticated frame adds a 4-byte MAC.
 SWING_FRAME_BYTES = 1 + 1 + 2 + SWING_BYTES + CRC_BYTES
+#: Bytes of frame 1, the beacon that only identifies its sender: header, sender, seq, CRC.
+BEACON_FRAME_BYTES = 1 + 1 + 2 + CRC_BYTES
 #: The turn limit per step, degrees (docs/swing.md).
 MAX_TURN_DEG = 30.0
 #: Added to the turn phase (see StepTiming.turn_ns).
@@ -43,17 +45,30 @@ class StepTiming:
         base_period_us: LED line-code base period p.
         servo_speed_dps: the turntable's speed limit; the turn phase lasts a full
             ``MAX_TURN_DEG`` turn at it.
-        latency_s: allowance per window for the host -> M5Stick -> LED start latency (real
-            time) and the decoder's last-edge settle.
+        latency_s: allowance in the exchange window for the host -> M5Stick -> LED start
+            latency of frame 2 (real time: 4-15 ms, median 6) and the decoder's last-edge
+            settle.
+        identify_latency_s: the identify window's allowance. The beacon is sent when the
+            step begins and plays before ``sense``, in any phase, so no host latency is
+            needed (on step 0, with no turn, it is sent at ``sense``: two plays less a few ms
+            still hold one). But the decoder may miss the play under way when the window
+            opens (a pixel counts after two valid intervals), so the next play must end
+            inside: 1 ms left 70-78 % of the real-time observations equal to the env's, 5 ms
+            90-92 % (the demo's seed 1000002, four episodes, 2026-12-24).
         window_s: length of each of the two windows; 0: ``plays`` worst-case frames plus
-            ``latency_s``.
+            ``latency_s``, the frames of each window its own: the beacon
+            (``beacon_bytes``) in the identify window, the state frame (``frame_bytes``) in
+            the exchange window.
         plays: frames a window holds at least (window_s 0). Two: the LEDs start the new
             frame at once (within 6 periods), so one play always fits, and the second is a
             retry for a play the decoder missed (measured on the graph: 96.9 % of the frames
-            in view decoded with one, 100 % with two).
+            in view decoded with one, 100 % with two). The beacon is sent as the step
+            begins, so it plays before ``sense``; then any two plays' worth of the identify
+            window hold a whole play, whatever its phase.
         decide_s: real time only: allowance after the exchange window for decode,
             integrate and decide before the next step starts.
         frame_bytes: the longest frame sent (``SWING_FRAME_BYTES``; + 4 with a MAC).
+        beacon_bytes: frame 1's length (``BEACON_FRAME_BYTES``; + 4 with a MAC).
     """
 
     base_period_us: int = DEFAULT_BASE_PERIOD_US
@@ -63,6 +78,8 @@ class StepTiming:
     decide_s: float = 0.025
     frame_bytes: int = SWING_FRAME_BYTES
     plays: int = 2
+    beacon_bytes: int = BEACON_FRAME_BYTES
+    identify_latency_s: float = 0.005
 
     def __post_init__(self) -> None:
         if self.base_period_us <= 0:
@@ -71,8 +88,10 @@ class StepTiming:
             raise ValueError(f'servo_speed_dps must be > 0, got {self.servo_speed_dps}')
         if self.plays < 1:
             raise ValueError(f'plays must be >= 1, got {self.plays}')
-        if min(self.latency_s, self.window_s, self.decide_s) < 0:
-            raise ValueError('latency_s, window_s and decide_s must be >= 0')
+        if min(self.latency_s, self.identify_latency_s, self.window_s, self.decide_s) < 0:
+            raise ValueError('latency_s, identify_latency_s, window_s and decide_s must be >= 0')
+        if not 0 < self.beacon_bytes <= self.frame_bytes:
+            raise ValueError(f'beacon_bytes must be 1 .. frame_bytes, got {self.beacon_bytes}')
         if 0 < self.window_s * 1e6 < worst_frame_us(self.base_period_us, self.frame_bytes):
             raise ValueError(
                 f'window_s {self.window_s} is shorter than one frame '
@@ -89,18 +108,31 @@ class StepTiming:
         """
         return math.ceil(MAX_TURN_DEG / self.servo_speed_dps * NS_PER_S) + SETTLE_NS
 
-    @property
-    def window_ns(self) -> int:
-        """Length of each window."""
+    def _window_ns(self, frame_bytes: int, latency_s: float) -> int:
         if self.window_s > 0:
             return round(self.window_s * NS_PER_S)
-        frames = self.plays * worst_frame_us(self.base_period_us, self.frame_bytes)
-        return frames * NS_PER_US + round(self.latency_s * NS_PER_S)
+        frames = self.plays * worst_frame_us(self.base_period_us, frame_bytes)
+        return frames * NS_PER_US + round(latency_s * NS_PER_S)
+
+    @property
+    def identify_window_ns(self) -> int:
+        """Length of the identify window (the beacons play)."""
+        return self._window_ns(self.beacon_bytes, self.identify_latency_s)
+
+    @property
+    def exchange_window_ns(self) -> int:
+        """Length of the exchange window (the state frames play)."""
+        return self._window_ns(self.frame_bytes, self.latency_s)
+
+    @property
+    def windows_ns(self) -> int:
+        """Both windows: from ``sense`` to ``exchange_end``."""
+        return self.identify_window_ns + self.exchange_window_ns
 
     @property
     def period_ns(self) -> int:
         """Step period in real time: turn, two windows and the decide allowance."""
-        return self.turn_ns + 2 * self.window_ns + round(self.decide_s * NS_PER_S)
+        return self.turn_ns + self.windows_ns + round(self.decide_s * NS_PER_S)
 
     def turn_ns_for(self, turn_deg: float, margin_ns: int = 0) -> int:
         """A turn phase sized to the largest turn a step asks for (at most ``turn_ns``).
@@ -119,12 +151,12 @@ class StepTiming:
         ``turn_ns``: the turn phase's length (default the full turn, ``self.turn_ns``).
         """
         sense = start_ns + (self.turn_ns if turn_ns is None else turn_ns)
-        return Phases(start_ns, sense, sense + self.window_ns, sense + 2 * self.window_ns)
+        identify_end = sense + self.identify_window_ns
+        return Phases(start_ns, sense, identify_end, identify_end + self.exchange_window_ns)
 
     def first_phases(self, start_ns: int) -> Phases:
         """Step 0 of an episode: no turn, sensing at once."""
-        return Phases(start_ns, start_ns, start_ns + self.window_ns,
-                      start_ns + 2 * self.window_ns)  # fmt: skip
+        return self.phases(start_ns, 0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,11 +4,16 @@
 landmark bits and the decoder's arrays (their stamp and senders) — in whatever order they
 arrive, and answers with the frames to hand to the M5Stick now:
 
-- **frame 1** of step k as soon as it has ``/step`` k, a joint state stamped >= ``sense`` and
-  landmarks stamped >= ``sense``: own angle (whole degrees), landmark bits, robot bits 0;
-- **frame 2** when the decoder's progress (an array's stamp) reaches ``identify_end``: the same
-  state plus the robot bits of the senders decoded in the identify window ``[sense,
-  identify_end)``, in the identifying modes only; or, in real time, once the clock passes
+- **frame 1** of step k as soon as it has ``/step`` k: a beacon (sender and sequence number,
+  no payload), which only lets the others see who is where in the identify window. Sent as
+  the step begins, it plays through the turn, so it is on the LEDs before ``sense`` and needs
+  no wait for the step's camera frame (the landmark detection and the serial link took
+  10-18 ms after ``sense`` in real time, which the identify window had to allow for);
+- **frame 2** when it has a joint state stamped >= ``sense`` and landmarks stamped >=
+  ``sense`` and the decoder's progress (an array's stamp) reaches ``identify_end``: own angle
+  (whole degrees), landmark bits and the robot bits of the senders decoded in the identify
+  window ``[sense, identify_end)``, in the identifying modes only; or, in real time, once the
+  clock passes
   ``identify_end + frame2_grace`` (:meth:`StepTransmitter.poll`) with the senders decoded by
   then, so that a decoder running late does not leave the exchange window to the old frame
   (in lockstep the clock waits at ``identify_end`` for frame 2, so this never fires).
@@ -45,8 +50,8 @@ class FrameKind(enum.IntEnum):
     """Which frame of a step a transmission is."""
 
     STATE = 0  # no step clock: the own state changed
-    FIRST = 1  # identify window: angle and landmarks
-    SECOND = 2  # exchange window: plus the robots identified in the identify window
+    FIRST = 1  # identify window: a beacon (no payload)
+    SECOND = 2  # exchange window: angle, landmarks, the robots identified in the identify window
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,9 +60,9 @@ class Transmission:
 
     Attributes:
         kind: frame 1, frame 2, or a state change without a step clock.
-        message: the payload.
+        message: the payload; None for a beacon (frame 1).
         seq: the frame's sequence number (16 bits, wraps).
-        stamp_ns: the phase time it belongs to (``sense`` for frame 1, ``identify_end`` for
+        stamp_ns: the phase time it belongs to (``start`` for frame 1, ``identify_end`` for
             frame 2; without a step clock, the newest stamp of the state's inputs).
         mode: the communication mode it was made for.
         episode: the step's episode (None without a step clock).
@@ -66,7 +71,7 @@ class Transmission:
     """
 
     kind: FrameKind
-    message: SwingMessage
+    message: SwingMessage | None
     seq: int
     stamp_ns: int
     mode: Mode
@@ -306,7 +311,7 @@ class StepTransmitter:
     def _senders(self, start_ns: int, end_ns: int) -> set[int]:
         return {s for t, s in self._sightings if start_ns <= t < end_ns}
 
-    def _emit(self, kind: FrameKind, msg: SwingMessage, stamp: int) -> Transmission:
+    def _emit(self, kind: FrameKind, msg: SwingMessage | None, stamp: int) -> Transmission:
         st = self._step
         tx = Transmission(
             kind, msg, self._next_seq(), stamp, st.mode if st else self.mode,
@@ -323,20 +328,18 @@ class StepTransmitter:
         st, out = self._step, []
         ph = st.phases
         if st.first is None:
+            st.first = self._emit(FrameKind.FIRST, None, ph.start)
+            out.append(st.first)
+        decoded = self._progress is not None and self._progress >= ph.identify_end
+        if st.second is None and (decoded or clock_past):
             joint = self._first_at(self._joints, ph.sense)
             marks = self._first_at(self._landmarks, ph.sense)
             if joint is None or marks is None:
-                return []
-            msg = SwingMessage(float(_quantize(joint[1])), int(marks[1]), 0)
-            st.first = self._emit(FrameKind.FIRST, msg, ph.sense)
-            out.append(st.first)
-        decoded = self._progress is not None and self._progress >= ph.identify_end
-        if st.second is None and st.first is not None and (decoded or clock_past):
+                return out
             robots = 0
             if st.mode.identifies:
                 robots = robot_bits(self._senders(ph.sense, ph.identify_end), self.robot)
-            base = st.first.message
-            msg = SwingMessage(base.angle_deg, base.landmarks, robots)
+            msg = SwingMessage(float(_quantize(joint[1])), int(marks[1]), robots)
             st.second = self._emit(FrameKind.SECOND, msg, ph.identify_end)
             out.append(st.second)
         return out

@@ -321,6 +321,14 @@ class EventPublisherNode(Node):
     def _on_world(self, msg: WorldStateMsg) -> None:
         from evlc_ros.world.state import time_mark_due
 
+        if msg.phase == WorldStateMsg.SENSE:
+            # the simulator of the coming identify window, built before it (a new episode's
+            # takes 23-30 ms, which would otherwise delay that window's decoding)
+            try:
+                self._sim.prepare(world_state_from_msg(msg))
+            except Exception as exc:  # the window will build it, or report it
+                self.get_logger().warning(f'simulator not prepared: {exc}')
+            return
         if msg.phase != WorldStateMsg.WINDOW:
             return
         state = world_state_from_msg(msg)

@@ -27,6 +27,12 @@ from evlc_ros.swing.layout import LAYOUT_VERSION, N_ROBOTS, Mode
 MODES = [m.value for m in Mode]
 
 
+def _frame(f: Any) -> Frame:
+    """A DecodedFrame message as the assembler takes it (a beacon has no payload)."""
+    payload = swing_from_msg(f.payload) if f.has_payload else None
+    return Frame(int(f.sender), int(f.seq), float(f.bearing_deg), payload)
+
+
 @dataclass(frozen=True)
 class IntegrationConfig:
     """Parameters of integration_msg_node."""
@@ -116,13 +122,13 @@ class IntegrationNode(Node):
         self._emit(self._asm.on_landmarks(stamp, int(msg.visible_bits)))
 
     def _on_frames(self, msg: Any) -> None:
-        frames = [
-            Frame(int(f.sender), int(f.seq), float(f.bearing_deg), swing_from_msg(f.payload))
-            for f in msg.frames
-        ]
+        frames = [_frame(f) for f in msg.frames]
         self._emit(self._asm.on_frames(time_to_ns(msg.header.stamp), frames))
 
     def _on_radio(self, msg: Any) -> None:
+        if not msg.has_payload:
+            self._asm.counters['radio_without_payload'] += 1
+            return
         stamp = time_to_ns(msg.header.stamp)
         self._emit(self._asm.on_radio(stamp, int(msg.sender), swing_from_msg(msg.payload)))
 

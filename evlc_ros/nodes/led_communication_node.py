@@ -310,12 +310,13 @@ class LedCommunicationNode(Node):
             self._current = (raw, period, pulse, tx)
             self._transmit()
             out = TxFrame(sender=cfg.robot_id, seq=tx.seq, base_period_us=period,
+                          has_payload=tx.message is not None,
                           payload=swing_to_msg(tx.message))  # fmt: skip
             out.header.stamp = _stamp(tx.stamp_ns)
             self._tx_pub.publish(out)
             if tx.radio:
                 radio = TxFrame(sender=cfg.robot_id, seq=tx.seq, base_period_us=0,
-                                payload=swing_to_msg(tx.message))  # fmt: skip
+                                has_payload=True, payload=swing_to_msg(tx.message))  # fmt: skip
                 radio.header.stamp = out.header.stamp
                 self._radio_pub.publish(radio)
                 self._stats['radio_frames'] += 1
@@ -396,8 +397,9 @@ class LedCommunicationNode(Node):
             t, m = self._current[3], self._current[3].message
             values.update(seq=t.seq, frame=t.kind.name.lower(), step=f'{t.episode}/{t.step}')
             values['payload'] = (
-                f'{m.angle_deg:.0f} deg, landmarks {m.landmarks:#x}, robots {m.robots:#x}'
-            )
+                'none (beacon)' if m is None
+                else f'{m.angle_deg:.0f} deg, landmarks {m.landmarks:#x}, robots {m.robots:#x}'
+            )  # fmt: skip
         values['last_error'] = self._last_error or tx.last_error or link.last_error
         problems = sum(self._stats[k] + tx.counters[k] for k in _PROBLEMS)
         new_problems, self._problems_reported = problems - self._problems_reported, problems

@@ -33,8 +33,11 @@ class StepClockConfig:
                                 min_value=10, max_value=1_000_000, read_only=True)  # fmt: skip
     servo_speed_dps: float = param(300.0, 'turntable speed limit, deg/s (sets the turn phase)',
                                    min_value=1.0, max_value=10_000.0, read_only=True)  # fmt: skip
-    latency_s: float = param(0.005, 'per-window latency allowance, s', min_value=0.0,
-                             max_value=10.0, read_only=True)  # fmt: skip
+    latency_s: float = param(0.005, 'exchange window: frame 2 latency allowance, s',
+                             min_value=0.0, max_value=10.0, read_only=True)  # fmt: skip
+    identify_latency_s: float = param(0.005, 'identify window: allowance, s (the beacon '
+                                      'plays before sense)', min_value=0.0,
+                                      max_value=10.0, read_only=True)  # fmt: skip
     window_s: float = param(0.0, 'window length, s (0: plays worst-case frames + latency_s)',
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
     plays: int = param(2, 'frames a window holds at least (window_s 0)', min_value=1,
@@ -49,7 +52,8 @@ class StepClockConfig:
     def timing(self) -> StepTiming:
         """The step timing these parameters give."""
         return StepTiming(self.base_period_us, self.servo_speed_dps, self.latency_s,
-                          self.window_s, self.decide_s, plays=self.plays)  # fmt: skip
+                          self.window_s, self.decide_s, plays=self.plays,
+                          identify_latency_s=self.identify_latency_s)  # fmt: skip
 
     def __post_init__(self) -> None:
         self.timing()

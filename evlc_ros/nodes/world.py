@@ -84,8 +84,11 @@ class WorldNodeConfig:
                           max_value=1_000_000, read_only=True)  # fmt: skip
     servo_speed_dps: float = param(300.0, 'turntable speed limit, deg/s', min_value=1.0,
                                    max_value=10_000.0, read_only=True)  # fmt: skip
-    latency_s: float = param(0.005, 'per-window latency allowance, s', min_value=0.0,
-                             max_value=10.0, read_only=True)  # fmt: skip
+    latency_s: float = param(0.005, 'exchange window: frame 2 latency allowance, s',
+                             min_value=0.0, max_value=10.0, read_only=True)  # fmt: skip
+    identify_latency_s: float = param(0.005, 'identify window: allowance, s (the beacon '
+                                      'plays before sense)', min_value=0.0,
+                                      max_value=10.0, read_only=True)  # fmt: skip
     window_s: float = param(0.0, 'window length, s (0: plays worst-case frames + latency_s)',
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
     plays: int = param(2, 'frames a window holds at least (window_s 0)', min_value=1,
@@ -140,7 +143,7 @@ class WorldNodeConfig:
         timing = StepTiming(
             base_period_us=self.base_period_us, servo_speed_dps=self.servo_speed_dps,
             latency_s=self.latency_s, window_s=self.window_s, decide_s=self.decide_s,
-            plays=self.plays,
+            plays=self.plays, identify_latency_s=self.identify_latency_s,
         )  # fmt: skip
         return WorldConfig(
             n_robots=self.n_robots, mode=Mode(self.mode), seed=self.seed,
@@ -458,6 +461,8 @@ class WorldNode(Node):
     def _step(self, episode: int, k: int, ph: Phases) -> StepRecord:
         run, cfg = self._run, self._cfg
         moves = {n: s.moves for n, s in self.servos.items()}
+        # What plays before the step: frame 1, the beacon, is sent as /step arrives.
+        before = {n: self._frame(n) for n in self._robots}
         if self._cfg.lockstep:
             self._sim_ns = max(self._sim_ns, ph.start)
             self._publish_clock()
@@ -473,7 +478,6 @@ class WorldNode(Node):
         record = run.record()
         record.stalls, record.phase_ms = stub.stalls, stub.phase_ms
         # Sense, then the two windows, each waiting for every robot's new frame.
-        frames = {n: self._frame(n) for n in self._robots}
         sense = run.state(Phase.SENSE, ph.sense, ph.sense)
         if ahead is None or ahead.robots != sense.robots:
             if ahead is not None:
@@ -483,13 +487,16 @@ class WorldNode(Node):
                     'sense; its frame again'
                 )
             self._state_pub.publish(world_state_to_msg(sense))
-        self._wait('frame 1', lambda n: self._frame(n) != frames[n], record)
+        self._wait('frame 1', lambda n: self._frame(n) != before[n], record)
         # What plays now, taken before the window goes out: a fast robot's frame 2 may come
         # back before this thread runs again.
         frames = {n: self._frame(n) for n in self._robots}
         self._window(ph.sense, ph.identify_end)
+        self._arrivals('frame 1', before, ph, record)
         self._wait('frame 2', lambda n: self._frame(n) != frames[n], record)
+        frames_1 = {n: self._frame(n) for n in self._robots}
         self._window(ph.identify_end, ph.exchange_end)
+        self._arrivals('frame 2', frames_1, ph, record)
         record.tx = [self._payload_bits(n) for n in self._robots]
         return record
 
@@ -523,6 +530,26 @@ class WorldNode(Node):
         self._stats['sense_ahead'] += 1
         self._state_pub.publish(world_state_to_msg(state))
         return state
+
+    def _arrivals(
+        self, name: str, before: dict[int, bytes], ph: Phases, record: StepRecord
+    ) -> None:
+        """Real time: when (ms after the start) the last robot's new frame reached its stick.
+
+        Only when every robot's frame changed (frame 1, the beacon, since the step began: it
+        plays before ``sense`` but on step 0; frame 2 after ``identify_end``, the latency the
+        exchange window's ``latency_s`` must cover).
+        """
+        if self._cfg.lockstep:
+            return
+        record.phase_ms.setdefault('sense', round((ph.sense - ph.start) / 1e6, 2))
+        starts = []
+        for n in self._robots:
+            p = self.sticks[n].playing
+            if p is None or p.frame == before[n]:
+                return
+            starts.append(round(p.since * 1e9) + self._starts.mono_to_wall_ns)
+        record.phase_ms[name] = round((max(starts) - ph.start) / 1e6, 2)
 
     def _frame(self, n: int) -> bytes:
         playing = self.sticks[n].playing

@@ -48,6 +48,7 @@ def decoded_to_msg(frame: DecodedFrame) -> DecodedFrameMsg:
     msg.bearing_deg = float(frame.bearing_deg)
     msg.quality = float(frame.quality)
     msg.authenticated = bool(frame.authenticated)
+    msg.has_payload = frame.swing is not None
     msg.payload = swing_to_msg(frame.swing)
     msg.data = bytes(frame.data)
     return msg

@@ -201,6 +201,7 @@ class SimEventCamera:
         self._senders: dict[int, _Sender] = {}
         self._plays: dict[int, LedPlay] = {}
         self._geometry: tuple[object, ...] | None = None
+        self._prepared = False  # a simulator made by prepare() for the next window
         #: Counters: windows simulated, simulators built, gaps bridged in the dark.
         self.windows = 0
         self.restarts = 0
@@ -249,11 +250,11 @@ class SimEventCamera:
         t0, t1 = state.t_ns // 1000, state.end_ns // 1000
         if t1 < t0:
             raise ValueError(f'window ends before it starts: [{state.t_ns}, {state.end_ns})')
-        seed = int(np.random.SeedSequence([state.seed, self.robot]).generate_state(1)[0])
-        sim = self._sim
-        if sim is None or seed != self._seed or t0 < sim.t_us or t0 - sim.t_us > MAX_DARK_GAP_US:
-            sim = self._new_simulator(seed, t0 - self.warmup_us)
-        elif t0 > sim.t_us:
+        made = self.restarts
+        sim = self._simulator_for(state.seed, t0)
+        fresh = self._prepared or self.restarts > made  # nothing before this window to darken
+        self._prepared = False
+        if not fresh and t0 > sim.t_us:
             # The gap (the turn): LEDs dark, new geometry from its start, settle in the dark.
             self.dark_gaps += 1
             for s in self._senders.values():
@@ -278,6 +279,33 @@ class SimEventCamera:
                 self._plays.pop(n, None)
         self.windows += 1
         return events
+
+    def prepare(self, state: WorldState) -> bool:
+        """Make now the simulator a window starting at ``state.t_ns`` will need (SENSE).
+
+        A new episode (a new seed) or a long gap needs a new simulator, 23-30 ms of CPU on this
+        project's machine; made at the SENSE request, which the world sends ahead in real
+        time, it is not in the identify window's decoding. The events are the same either way
+        (a lockstep run's records do not change). Returns whether one was made.
+        """
+        before = self.restarts
+        self._simulator_for(state.seed, state.t_ns // 1000)
+        made = self.restarts > before
+        self._prepared = self._prepared or made  # a repeated SENSE keeps the first's
+        return made
+
+    def _simulator_for(self, world_seed: int, t0_us: int) -> Simulator:
+        """The simulator of a window from ``t0_us``: the current one, or a new one."""
+        seed = int(np.random.SeedSequence([world_seed, self.robot]).generate_state(1)[0])
+        sim = self._sim
+        if (
+            sim is None
+            or seed != self._seed
+            or t0_us < sim.t_us
+            or t0_us - sim.t_us > MAX_DARK_GAP_US
+        ):
+            sim = self._new_simulator(seed, t0_us - self.warmup_us)
+        return sim
 
     def _new_simulator(self, seed: int, t0_us: int) -> Simulator:
         scene = Scene(sensor=self.sensor, camera=Camera(hfov_deg=self.hfov_deg), seed=seed)

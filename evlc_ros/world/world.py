@@ -147,7 +147,9 @@ class StepRecord:
         wall_ms: wall time of the step, turn to the last robot's command (real time: from the
             step's start on the wall clock; a robot that missed the step: to its scoring).
         phase_ms: lockstep: wall time of each phase (what the world waited for); real time:
-            ``observation`` and ``command``, when the last of each came (ms after the start).
+            ``sense`` (the turn phase's end), ``frame 1`` and ``frame 2`` (the last robot's
+            frame reached its stick),
+            ``observation`` and ``command`` (the last of each came), ms after the start.
         stalls: phases that went on without a robot (lockstep timeouts, real-time misses).
     """
 

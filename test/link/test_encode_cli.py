@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from evlc_ros.cli.encode import main
-from evlc_ros.link.frame import Frame, pack
+from evlc_ros.link.frame import Frame, pack, unpack
 from evlc_ros.link.linecode import LineCode, edge_schedule
 from evlc_ros.swing.layout import SwingMessage
 
@@ -35,7 +35,16 @@ def test_csv_and_json(tmp_path: Path) -> None:
 def test_refusals_are_clear(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(['--sender', '300', '--angle', '1']) == 2
     assert 'does not fit' in capsys.readouterr().err
-    assert main(['--sender', '1']) == 2
-    assert 'Swing payload, bytes, or both' in capsys.readouterr().err
     assert main(['--sender', '1', '--data-hex', 'zz']) == 2
     assert 'evlc-encode:' in capsys.readouterr().err
+
+
+def test_no_payload_encodes_a_beacon(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # sender and seq only: a step's frame 1 (header 0x20, sender, seq, CRC-32C)
+    assert main(['--sender', '1', '--seq', '2', '--out', str(tmp_path / 'b.csv')]) == 0
+    err = capsys.readouterr().err
+    raw = bytes.fromhex(err.split('frame ')[1].split()[0])
+    assert len(raw) == 8
+    assert raw[:4] == bytes([0x20, 1, 0, 2])
+    assert '(8 bytes)' in err
+    assert unpack(raw).beacon

@@ -52,8 +52,6 @@ def test_crc32c_check_value_and_known_vectors() -> None:
 def test_round_trip(
     sender: int, seq: int, swing: SwingMessage | None, data: bytes, id_bytes: int, auth: bool
 ) -> None:
-    if swing is None and not data:
-        data = b'\x00'
     fmt = FrameFormat(id_bytes)
     frame = Frame(sender, seq, swing, data)
     raw = pack(frame, fmt, KEY if auth else None)
@@ -62,6 +60,18 @@ def test_round_trip(
     back = unpack(raw, fmt, KEY)
     assert back == frame
     assert back.authenticated == auth
+
+
+def test_beacon_is_eight_bytes() -> None:
+    frame = Frame(2, 4100)
+    raw = pack(frame)
+    assert raw[:4] == bytes([0x20, 2, 0x10, 0x04])  # version 1, no auth, no payload
+    assert len(raw) == 8
+    assert frame_length(raw[:1]) == 8
+    back = unpack(raw)
+    assert back == frame
+    assert back.beacon
+    assert not Frame(2, 4100, None, b'x').beacon
 
 
 def test_swing_frame_is_twelve_bytes() -> None:
@@ -77,7 +87,6 @@ def test_swing_frame_is_twelve_bytes() -> None:
         (Frame(256, 0, SwingMessage(0.0, 0)), FrameFormat(1)),
         (Frame(0, 65536, SwingMessage(0.0, 0)), FrameFormat(1)),
         (Frame(0, 0, None, bytes(256)), FrameFormat(1)),
-        (Frame(0, 0, None, b''), FrameFormat(1)),
     ],
 )
 def test_pack_refuses_what_does_not_fit(frame: Frame, fmt: FrameFormat) -> None:

@@ -46,16 +46,15 @@ def episode(mode: str, seed: int) -> tuple[SimpleSwingEnv, list[dict[str, np.nda
     return env, out
 
 
-def messages(rec: StepRecord, mode: Mode) -> tuple[list[SwingMessage], list[SwingMessage]]:
-    """Frame 1 and frame 2 payloads of every robot in a step (robot bits only in frame 2)."""
+def messages(rec: StepRecord, mode: Mode) -> list[SwingMessage]:
+    """Every robot's frame 2 payload in a step (robot bits in the identifying modes only)."""
     ident = mode.identifies
-    f1, f2 = [], []
+    out = []
     for j in range(N_ROBOTS):
         lm = mask_of(rec.seen[j, N_ROBOTS:])
         rb = mask_of(rec.seen[j, :N_ROBOTS]) if ident else 0
-        f1.append(SwingMessage(float(rec.angles_deg[j]), lm, 0))
-        f2.append(SwingMessage(float(rec.angles_deg[j]), lm, rb))
-    return f1, f2
+        out.append(SwingMessage(float(rec.angles_deg[j]), lm, rb))
+    return out
 
 
 def step_feed(
@@ -66,15 +65,17 @@ def step_feed(
     ph = TIMING.first_phases(start_ns) if t == 0 else TIMING.phases(start_ns)
     feed = StepFeed(StepInfo(episode, t, ph))
     i = robot - 1
-    w = ph.identify_end - ph.sense
-    f1, f2 = messages(rec, mode)
+    f2 = messages(rec, mode)
+    beacons: list[SwingMessage | None] = [None] * N_ROBOTS  # frame 1 carries no payload
     # The turntable's idle rate before the turn is over, then its state at sense, then idle.
     feed.joints = [(ph.start, prev_angle), (ph.sense, float(rec.angles_deg[i])),
                    (ph.exchange_end - 1, float(rec.angles_deg[i]))]  # fmt: skip
     feed.landmarks = [(ph.sense, mask_of(rec.seen[i, N_ROBOTS:]))]
     in_view = [j for j in range(N_ROBOTS) if j != i and rec.seen[i, j]]
     b = rec.bearing
-    for k, (base, payload) in enumerate(((ph.sense, f1), (ph.identify_end, f2))):
+    windows = ((ph.sense, ph.identify_end, beacons), (ph.identify_end, ph.exchange_end, f2))
+    for k, (base, end, payload) in enumerate(windows):
+        w = end - base
         for part in (1, 2):
             frames = [Frame(j + 1, 10 * k + part, float(b[i, j]), payload[j]) for j in in_view]
             if part == 2:  # a reflection of the robot's own LEDs: to be ignored

@@ -75,7 +75,7 @@ def _radio_expected(env: SimpleSwingEnv, robot: int, seed: int) -> list[np.ndarr
     out = []
     i = robot - 1
     for rec in env.records:
-        _, f2 = messages(rec, Mode.RADIO)
+        f2 = messages(rec, Mode.RADIO)
         others = [j for j in range(N_ROBOTS) if j != i]
         order = radio_order(seed, 0, rec.t, robot, len(others))
         sightings = [Sighting(float(rec.bearing[i, j])) for j in others if rec.seen[i, j]]

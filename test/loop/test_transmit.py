@@ -33,8 +33,8 @@ def test_frame1_then_frame2_exactly_once() -> None:
     out = _run_step(tx)
     assert [t.kind for t in out] == [FrameKind.FIRST, FrameKind.SECOND]
     f1, f2 = out
-    assert f1.message == SwingMessage(45.0, 0b101, 0)  # whole degrees, robot bits 0
-    assert f1.stamp_ns == P1.sense
+    assert f1.message is None  # a beacon: it only says who sends it
+    assert f1.stamp_ns == P1.start
     # Robots 2 and 3 (bits 1 and 2) from the identify window; 4 and 5 came after it.
     assert f2.message == SwingMessage(45.0, 0b101, 0b110)
     assert f2.stamp_ns == P1.identify_end
@@ -47,18 +47,18 @@ def test_frame1_then_frame2_exactly_once() -> None:
     assert tx.counters['repeated_steps'] == 1
 
 
-def test_frame1_waits_for_the_step_s_own_samples() -> None:
+def test_frame1_goes_at_once_and_frame2_waits_for_the_step_s_own_samples() -> None:
     tx = StepTransmitter(1)
     assert tx.on_joint(10.0, P1.start) == []  # before the step exists
-    assert tx.on_step(0, 1, P1) == []  # the kept sample is older than sense
+    # The beacon needs nothing but the step: it plays through the turn.
+    assert [t.kind for t in tx.on_step(0, 1, P1)] == [FrameKind.FIRST]
     assert tx.on_joint(20.0, P1.sense - 1) == []
     assert tx.on_landmarks(0b1, P1.sense) == []  # still no joint state at sense
-    # Frame 2's trigger before frame 1 can go: both go, in order, when the state is complete.
+    # Frame 2's trigger before the state is complete: it goes when the state is.
     assert tx.on_frames(P1.identify_end + 10, []) == []
     out = tx.on_joint(30.4, P1.sense + 2)
-    assert [t.kind for t in out] == [FrameKind.FIRST, FrameKind.SECOND]
-    assert out[0].message.angle_deg == 30.0
-    assert out[1].message.robots == 0
+    assert [t.kind for t in out] == [FrameKind.SECOND]
+    assert out[0].message == SwingMessage(30.0, 0b1, 0)
 
 
 def test_samples_that_arrive_before_their_step_are_used() -> None:
@@ -130,10 +130,10 @@ def test_an_unfinished_step_is_counted_as_missed() -> None:
     tx.on_step(0, 1, P1)
     tx.on_joint(3.0, P1.sense)
     p2 = TIMING.phases(P1.exchange_end)
-    assert tx.on_step(0, 2, p2) == []
-    assert tx.counters['missed_frame1'] == 1
+    assert [t.kind for t in tx.on_step(0, 2, p2)] == [FrameKind.FIRST]  # no landmarks came
+    assert tx.counters['missed_frame2'] == 1
     assert 'step 0/1' in tx.last_error
-    out = _run_step(tx, p2, 2)
+    out = _run_step(tx, p2, 3)
     assert [t.kind for t in out] == [FrameKind.FIRST, FrameKind.SECOND]
 
 
@@ -146,9 +146,9 @@ def test_the_clock_going_back_drops_the_old_timeline() -> None:
     out = tx.on_step(0, 0, p0) + tx.on_landmarks(0b10, p0.sense)
     assert tx.counters['clock_jumps_back'] == 1
     assert [t.kind for t in out] == [FrameKind.FIRST]  # old progress does not trigger frame 2
-    assert out[0].message == SwingMessage(120.0, 0b10, 0)
     out = tx.on_frames(p0.identify_end, [])
     assert [t.kind for t in out] == [FrameKind.SECOND]
+    assert out[0].message == SwingMessage(120.0, 0b10, 0)
 
 
 def test_bad_inputs_are_counted_and_skipped() -> None:
@@ -161,10 +161,10 @@ def test_bad_inputs_are_counted_and_skipped() -> None:
     tx.on_frames(P1.sense + 1, [0, 99, 1, 3])  # 0 and 99 are no robots, 1 is our own LED
     assert tx.counters['bad_senders'] == 2
     assert tx.counters['own_frames'] == 1
-    out = tx.on_joint(250.0, P1.sense + 1) + tx.on_landmarks(1, P1.sense)
-    assert out[0].message.angle_deg == 180.0  # clamped, and said so
+    assert tx.on_joint(250.0, P1.sense + 1) + tx.on_landmarks(1, P1.sense) == []
     assert tx.counters['angles_clamped'] == 1
     out = tx.on_frames(P1.identify_end, [])
+    assert out[0].message.angle_deg == 180.0  # clamped, and said so
     assert out[0].message.robots == 0b100
 
 
@@ -206,7 +206,7 @@ def test_real_time_frame2_by_the_clock_with_the_senders_decoded_so_far() -> None
     tx = StepTransmitter(1, frame2_grace_s=0.005)
     tx.on_step(0, 1, P1)
     assert tx.frame2_deadline_ns == P1.identify_end + 5_000_000
-    assert tx.poll(P1.identify_end + 6_000_000) == []  # frame 1 first: no state yet
+    assert tx.poll(P1.identify_end + 6_000_000) == []  # no state yet
     tx.on_joint(44.6, P1.sense)
     tx.on_landmarks(0b101, P1.sense)
     tx.on_frames(P1.sense + 1000, [2])  # the decoder is behind: it reached sense + 1 us

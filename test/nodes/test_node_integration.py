@@ -32,8 +32,8 @@ def _f32(x: float) -> float:
     return float(np.float32(x))
 
 
-def _as_sent(p: SwingMessage) -> SwingMessage:
-    return SwingMessage(_f32(p.angle_deg), p.landmarks, p.robots)
+def _as_sent(p: SwingMessage | None) -> SwingMessage | None:
+    return None if p is None else SwingMessage(_f32(p.angle_deg), p.landmarks, p.robots)
 
 
 def _feed_assembler(asm: StepAssembler, f: StepFeed) -> np.ndarray:
@@ -94,7 +94,7 @@ class Graph:
             lm.header.stamp = ns_to_time(t)
             self.landmarks.publish(lm)
         for t, s, p in f.radio:
-            tx = TxFrame(sender=s, seq=f.info.step, payload=swing_to_msg(p))
+            tx = TxFrame(sender=s, seq=f.info.step, has_payload=True, payload=swing_to_msg(p))
             tx.header.stamp = ns_to_time(t)
             self.radio.publish(tx)
         for t, frames in f.frames:
@@ -102,6 +102,7 @@ class Graph:
                 continue
             arr = DecodedFrameArray(frames=[
                 DecodedFrame(sender=x.sender, seq=x.seq, bearing_deg=x.bearing_deg,
+                             has_payload=x.payload is not None,  # beacons in the identify window
                              payload=swing_to_msg(x.payload)) for x in frames
             ])  # fmt: skip
             arr.header.stamp = ns_to_time(t)

@@ -169,11 +169,11 @@ def test_steps_and_serial_faults_in_event_vlc(rclpy_context: Any, tmp_path: Path
         rig.wait_ready()
         assert [m.verb for m in rig.stick.log][:1] == [proto.HELLO]  # no frame before a step
 
-        # Step 1: frame 1 once the step's own state is in; frame 2 at identify_end.
+        # Step 1: frame 1, the beacon, on /step; frame 2 at identify_end with the state.
         ph = rig.step(0, 1)
-        rig.state(ph.sense, 44.6, 0b101)
         f1 = rig.wait_frame(0)
-        assert (f1.sender, f1.swing) == (2, SwingMessage(45.0, 0b101, 0))
+        assert (f1.sender, f1.swing, f1.beacon) == (2, None, True)
+        rig.state(ph.sense, 44.6, 0b101)
         rig.decoded(ph.sense + MS, [1, 3])
         rig.decoded(ph.identify_end - 1, [3, 2])  # 2: the own LEDs seen in a reflection
         rig.settle(0.3)
@@ -184,7 +184,8 @@ def test_steps_and_serial_faults_in_event_vlc(rclpy_context: Any, tmp_path: Path
         rig.decoded(ph.exchange_end, [])
         rig.wait(lambda: len(rig.tx) == 2, 'vlc/tx')
         assert [(_t(m), m.seq, m.sender, m.base_period_us) for m in rig.tx] == [
-            (ph.sense, 0, 2, 200), (ph.identify_end, 1, 2, 200)]  # fmt: skip
+            (ph.start, 0, 2, 200), (ph.identify_end, 1, 2, 200)]  # fmt: skip
+        assert [m.has_payload for m in rig.tx] == [False, True]
         assert (rig.tx[1].payload.view_angle_deg, rig.tx[1].payload.robot_bits) == (45.0, 0b101)
 
         # Bad input is reported; the node carries on.
@@ -200,8 +201,8 @@ def test_steps_and_serial_faults_in_event_vlc(rclpy_context: Any, tmp_path: Path
         garbage0 = rig.diag.num(NODE, 'link_garbage_lines')
         rig.stick.send_garbage(b'\x00\xffGuru Meditation Error\r\nrst:0x1\r\n$9,ACK,1*00\n')
         ph = rig.step(0, 2)
+        assert rig.wait_frame(2).beacon
         rig.state(ph.sense, 75.0, 0b010)
-        assert rig.wait_frame(2).swing == SwingMessage(75.0, 0b010, 0)
         rig.decoded(ph.identify_end + MS, [1])  # progress and a frame, both past the window
         assert rig.wait_frame(3).swing == SwingMessage(75.0, 0b010, 0)
         rig.wait(lambda: rig.diag.num(NODE, 'link_garbage_lines') >= garbage0 + 2
@@ -210,8 +211,8 @@ def test_steps_and_serial_faults_in_event_vlc(rclpy_context: Any, tmp_path: Path
         # A dropped ACK: the command is sent again.
         rig.stick.drop_acks(1)
         ph = rig.step(0, 3)
+        assert rig.wait_frame(4).beacon
         rig.state(ph.sense, 90.0, 0b001)
-        assert rig.wait_frame(4).swing == SwingMessage(90.0, 0b001, 0)
         rig.wait(lambda: rig.diag.num(NODE, 'link_retries') >= 1, 'a retry')
         assert rig.stick.stats['acks_dropped'] == 1
 
@@ -280,8 +281,10 @@ def test_free_running_then_steps_in_radio_mode_with_a_key(
 
         # The step clock starts: frame 1 and 2 per step; robot bits 0 (radio cannot identify).
         ph = rig.step(3, 0)
+        f2 = rig.wait_frame(2, (200, 150))
+        assert f2.beacon
+        assert f2.authenticated  # a beacon carries the MAC too
         rig.state(ph.sense, 120.0, 0b100)
-        assert rig.wait_frame(2, (200, 150)).swing == SwingMessage(120.0, 0b100, 0)
         rig.decoded(ph.sense + MS, [2, 3])
         rig.decoded(ph.identify_end, [])
         f3 = rig.wait_frame(3, (200, 150))
@@ -294,7 +297,7 @@ def test_free_running_then_steps_in_radio_mode_with_a_key(
         assert _t(rig.radio[2]) == ph.identify_end
         assert rig.radio[2].payload.view_angle_deg == 120.0
         rig.wait(lambda: len(rig.tx) == 4, 'vlc/tx')
-        assert [_t(m) for m in rig.tx[2:]] == [ph.sense, ph.identify_end]
+        assert [_t(m) for m in rig.tx[2:]] == [ph.start, ph.identify_end]
     finally:
         rc = rig.close()
     assert rc == 0, rig.proc.output()[-3000:]

@@ -77,6 +77,22 @@ def test_consecutive_windows_continue_and_a_new_frame_switches_in() -> None:
     assert {f.seq for f in dec.feed(ev, t_end_us=second.end_ns // 1000)} == {2}  # repeats
 
 
+def test_a_simulator_prepared_at_sense_gives_the_same_events() -> None:
+    me = Disc(1, 0.0, 0.0, yaw_deg=0.0)
+    other = Disc(2, 0.4, 0.05, yaw_deg=180.0)
+    st = _window((me, other), (), 5 * 10**9)
+    sense = WorldState(0, 0, Phase.SENSE, st.t_ns, st.t_ns, st.seed, st.robots, (), ())
+    plain, ahead = SimEventCamera(1), SimEventCamera(1)
+    assert ahead.prepare(sense)  # a new episode's simulator, made before the window
+    assert not ahead.prepare(sense)  # and kept
+    assert ahead.restarts == 1
+    np.testing.assert_array_equal(ahead.simulate(st), plain.simulate(st))
+    assert (ahead.restarts, ahead.dark_gaps) == (plain.restarts, plain.dark_gaps) == (1, 0)
+    # A new seed (the next episode) needs a new one again.
+    nxt = WorldState(0, 0, Phase.SENSE, st.end_ns, st.end_ns, st.seed + 1, st.robots, (), ())
+    assert ahead.prepare(nxt)
+
+
 def test_compose_schedule_plays_in_phase_and_switches() -> None:
     old = LedPlay(2, 0, P, P, _frame(2, 1))
     ref = edge_schedule([old.frame], LineCode(P, P), t0_us=0, repeat=3)

@@ -127,7 +127,7 @@ def test_a_turn_phase_sized_to_the_commands() -> None:
     assert commanded_turn_ns(timing, [0.0], [90.0], margin) == timing.turn_ns
     ph = timing.phases(0, 6 * MS)
     assert ph.sense == 6 * MS
-    assert ph.exchange_end - ph.sense == 2 * timing.window_ns
+    assert ph.exchange_end - ph.sense == timing.windows_ns
     assert timing.phases(0).sense == timing.turn_ns
 
 

@@ -104,8 +104,8 @@ size_t pack_frame(const FrameFields& f, uint8_t* out, size_t cap) {
   if (f.id_bytes < 1 || f.id_bytes > 4) return 0;
   if (f.id_bytes < 4 && f.sender >> (8 * f.id_bytes)) return 0;
   if (f.seq > 0xFFFFu || f.data_len > 255) return 0;
+  // flags 0: a beacon (sender and seq only), a step's frame 1
   const uint8_t flags = (f.swing.present ? 1 : 0) | (f.data_len ? 2 : 0);
-  if (!flags) return 0;
   if (f.swing.present &&
       (f.swing.angle_deg > 180 || f.swing.landmark_bits > 0xF || f.swing.robot_bits > 0xFFFF))
     return 0;

@@ -15,6 +15,9 @@ float32 bearing_deg
 float32 quality
 # True when the frame carried a valid MAC under the pre-shared key (authenticated mode).
 bool authenticated
+# Whether the frame carries the typed task payload; false for a beacon (a step's frame 1,
+# sender and seq only) and a bytes-only frame, whose payload is then all zero.
+bool has_payload
 # The typed task payload of the frame.
 SwingPayload payload
 # Generic bytes of the frame, empty when it carries only the typed payload.

@@ -9,6 +9,9 @@ uint32 sender
 uint32 seq
 # LED line-code base period in microseconds (0 on the radio topic).
 uint32 base_period_us
+# Whether the frame carries the typed task payload; false for a beacon (a step's frame 1,
+# sender and seq only), whose payload is then all zero.
+bool has_payload
 # The typed task payload.
 SwingPayload payload
 # Generic bytes, empty when the frame carries only the typed payload.
