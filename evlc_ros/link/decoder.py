@@ -67,13 +67,22 @@ class Intrinsics:
 
     @classmethod
     def from_fov(cls, width: int, height: int, hfov_deg: float) -> Intrinsics:
-        """Square pixels, principal point at the centre, horizontal field of view given."""
+        """Square pixels, principal point at the centre, horizontal field of view given.
+
+        The ideal pinhole of :meth:`evlc_ros.hw.calibration.Calibration.from_hfov` (pixel
+        k's centre at k, so the centre is at (w - 1) / 2), which the simulated cameras
+        publish as CameraInfo: a decoder that starts before its CameraInfo comes gives them
+        the same bearings (it had w / 2, half a pixel off: 0.07 degrees near the middle, and
+        a lockstep run depended on whether CameraInfo or the first events came first).
+        """
+        from evlc_ros.hw.calibration import Calibration
+
         if width <= 0 or height <= 0:
             raise ValueError(f'sensor size must be > 0 pixels, got {width} x {height}')
         if not 0 < hfov_deg < 180:
             raise ValueError(f'field of view must be in (0, 180) degrees, got {hfov_deg}')
-        f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
-        return cls(f, f, width / 2.0, height / 2.0)
+        k = Calibration.from_hfov(width, height, hfov_deg).k
+        return cls(k[0], k[4], k[2], k[5])
 
     def bearing_deg(self, x: float, y: float | None = None) -> float:
         """Bearing of pixel (x, y) from the optical axis, degrees, positive left.

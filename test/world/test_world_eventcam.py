@@ -146,3 +146,11 @@ def test_rejects_a_sense_state_and_reports_intrinsics() -> None:
     assert cal.k[2] == cam.intrinsics.cx
     with pytest.raises(ValueError, match='WINDOW'):
         cam.simulate(WorldState(0, 0, Phase.SENSE, 0, 0, 1, (Disc(1, 0, 0),), ()))
+
+
+def test_a_decoder_without_camera_info_has_the_cameras_intrinsics() -> None:
+    # A lockstep run must not depend on whether CameraInfo or the first events come first.
+    from evlc_ros.link.decoder import Intrinsics
+
+    cam = SimEventCamera(1)
+    assert Intrinsics.from_fov(cam.width, cam.height, cam.hfov_deg) == cam.intrinsics
