@@ -2,10 +2,11 @@
 """Judge the simulated world's cameras against the env's geometric sensing.
 
 RGB: the landmark detector (its defaults) on SimRgbCamera frames vs the env's landmark bits
-and bearings. Events: a window in which every robot plays its frame from the window start,
-simulated by each robot's SimEventCamera and decoded by a LinkDecoder (p = 100 us); decoded
-senders vs the robots the env says are seen. Each layout is one step: its window follows a
-turn-length gap, as the identify window does. Prints agreement, bearing errors, events per
+and bearings. Events: a window of the exchange window's length in which every robot plays a
+Swing frame (frame 2) from the window start, simulated by each robot's SimEventCamera and
+decoded by a LinkDecoder (p = 100 us); decoded senders vs the robots the env says are seen.
+Each layout is one step: its window follows a step-length gap in the dark (the worst case for
+the decoder: no track carries over). Prints agreement, bearing errors, events per
 window and CPU time::
 
     .venv/bin/python scripts/bench_world_sensors.py --rgb 1000 --events 1000

@@ -143,6 +143,14 @@ def pack(frame: Frame, fmt: FrameFormat = FrameFormat(), key: bytes | None = Non
     return bytes(body) + crc32c(body).to_bytes(CRC_BYTES, 'big')
 
 
+def is_beacon(raw: bytes | bytearray | memoryview) -> bool:
+    """Whether ``raw`` starts with a beacon's header (version 1, no payload flags).
+
+    The header only: no CRC or MAC check (a transmitter's own bytes, not a candidate).
+    """
+    return len(raw) > 0 and raw[0] >> 5 == PROTOCOL_VERSION and raw[0] & 0x0F == 0
+
+
 def frame_length(head: bytes, fmt: FrameFormat = FrameFormat()) -> int | None:
     """Total length of the frame that starts with ``head``, or None until enough is known.
 

@@ -53,8 +53,8 @@ class StepTiming:
             needed (on step 0, with no turn, it is sent at ``sense``: two plays less a few ms
             still hold one). But the decoder may miss the play under way when the window
             opens (a pixel counts after two valid intervals), so the next play must end
-            inside: 1 ms left 70-78 % of the real-time observations equal to the env's, 5 ms
-            90-92 % (the demo's seed 1000002, four episodes, 2026-12-24).
+            inside: 1 ms left 63.6 % of the real-time observations equal to the env's, 5 ms
+            75.8 % (three runs each of the demo's seed 1000002, four episodes, 2026-12-24).
         window_s: length of each of the two windows; 0: ``plays`` worst-case frames plus
             ``latency_s``, the frames of each window its own: the beacon
             (``beacon_bytes``) in the identify window, the state frame (``frame_bytes``) in

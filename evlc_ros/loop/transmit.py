@@ -228,7 +228,7 @@ class StepTransmitter:
             return []
         if cur is not None:
             if cur.second is None:
-                self.counters['missed_frame2' if cur.first is not None else 'missed_frame1'] += 1
+                self.counters['missed_frame2'] += 1  # frame 1, the beacon, goes on /step
                 self.last_error = (
                     f'step {cur.episode}/{cur.step} ended before its frames were sent'
                 )

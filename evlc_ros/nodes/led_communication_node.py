@@ -3,9 +3,10 @@
 Subscribes ``/step`` (evlc_msgs/Step, the step clock), ``joint_states`` (sensor_msgs/JointState:
 the turntable angle, radians), ``landmarks`` (evlc_msgs/LandmarkArray: ``visible_bits``) and
 ``vlc/frames`` (evlc_msgs/DecodedFrameArray: the decoder's progress and the senders it sees).
-Per step it sends frame 1 (angle, landmarks) and frame 2 (plus the robots identified in the
-identify window) exactly as docs/loop.md says; the logic is evlc_ros.loop.transmit, the
-serial link evlc_ros.hw.m5stick (pyserial ``serial_for_url``: a USB device, a pty, ``loop://``).
+Per step it sends frame 1 (a beacon: its ID only) and frame 2 (angle, landmarks and the robots
+identified in the identify window) exactly as docs/loop.md says; the logic is
+evlc_ros.loop.transmit, the serial link evlc_ros.hw.m5stick (pyserial ``serial_for_url``: a USB
+device, a pty, ``loop://``).
 
 Publishes ``vlc/tx`` (evlc_msgs/TxFrame: each frame as handed to the stick, stamped with its
 phase time), in the radio modes ``/radio`` (frame 2, stamped ``identify_end``) and
@@ -54,7 +55,7 @@ FRAMES_QOS = QoSProfile(
 _LINK_PARAMS = ('port', 'baud', 'ack_timeout_s', 'tries')
 # Counters of the step logic and the node that mean something went wrong.
 _PROBLEMS = ('refused_messages', 'bad_steps', 'bad_joint_states', 'bad_landmarks',
-             'bad_senders', 'missed_frame1', 'missed_frame2', 'tx_failed', 'bad_pulse',
+             'bad_senders', 'missed_frame2', 'tx_failed', 'bad_pulse',
              'pack_errors')  # fmt: skip
 
 
@@ -289,7 +290,7 @@ class LedCommunicationNode(Node):
         if deadline is None:
             self._frame2_timer.cancel()
             return
-        # Past it already (frame 1 was still missing): look again in 5 ms.
+        # Past it already (the joint state or landmarks were missing): look again in 5 ms.
         wait = max(deadline - self.get_clock().now().nanoseconds, 5_000_000)
         self._frame2_timer.timer_period_ns = wait
         self._frame2_timer.reset()
@@ -316,7 +317,8 @@ class LedCommunicationNode(Node):
             self._tx_pub.publish(out)
             if tx.radio:
                 radio = TxFrame(sender=cfg.robot_id, seq=tx.seq, base_period_us=0,
-                                has_payload=True, payload=swing_to_msg(tx.message))  # fmt: skip
+                                has_payload=tx.message is not None,
+                                payload=swing_to_msg(tx.message))  # fmt: skip
                 radio.header.stamp = out.header.stamp
                 self._radio_pub.publish(radio)
                 self._stats['radio_frames'] += 1

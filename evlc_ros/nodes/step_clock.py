@@ -38,7 +38,8 @@ class StepClockConfig:
     identify_latency_s: float = param(0.005, 'identify window: allowance, s (the beacon '
                                       'plays before sense)', min_value=0.0,
                                       max_value=10.0, read_only=True)  # fmt: skip
-    window_s: float = param(0.0, 'window length, s (0: plays worst-case frames + latency_s)',
+    window_s: float = param(0.0, 'length of each window, s (0: plays worst-case frames of '
+                            'the window, beacons or state frames, + its allowance)',
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
     plays: int = param(2, 'frames a window holds at least (window_s 0)', min_value=1,
                        max_value=100, read_only=True)  # fmt: skip

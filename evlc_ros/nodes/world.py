@@ -38,7 +38,7 @@ from std_msgs.msg import Float64
 
 from evlc_ros.hw.m5stick_sim import SimM5Stick
 from evlc_ros.hw.servo_sim import SimServo
-from evlc_ros.link.frame import FrameError, unpack
+from evlc_ros.link.frame import FrameError, is_beacon, unpack
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
 from evlc_ros.loop.step import Phases, StepTiming, namespace
 from evlc_ros.ros.convert import ns_to_time, step_to_msg, world_state_to_msg
@@ -89,7 +89,8 @@ class WorldNodeConfig:
     identify_latency_s: float = param(0.005, 'identify window: allowance, s (the beacon '
                                       'plays before sense)', min_value=0.0,
                                       max_value=10.0, read_only=True)  # fmt: skip
-    window_s: float = param(0.0, 'window length, s (0: plays worst-case frames + latency_s)',
+    window_s: float = param(0.0, 'length of each window, s (0: plays worst-case frames of '
+                            'the window, beacons or state frames, + its allowance)',
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
     plays: int = param(2, 'frames a window holds at least (window_s 0)', min_value=1,
                        max_value=100, read_only=True)  # fmt: skip
@@ -536,17 +537,19 @@ class WorldNode(Node):
     ) -> None:
         """Real time: when (ms after the start) the last robot's new frame reached its stick.
 
-        Only when every robot's frame changed (frame 1, the beacon, since the step began: it
-        plays before ``sense`` but on step 0; frame 2 after ``identify_end``, the latency the
-        exchange window's ``latency_s`` must cover).
+        ``frame 1`` when every stick plays a new beacon (it plays before ``sense`` but on
+        step 0), ``frame 2`` when every stick plays a new frame with a payload (after
+        ``identify_end``: the latency the exchange window's ``latency_s`` must cover). A
+        stick already past the frame asked for (this thread ran late) leaves the mark out.
         """
         if self._cfg.lockstep:
             return
         record.phase_ms.setdefault('sense', round((ph.sense - ph.start) / 1e6, 2))
+        beacon = name == 'frame 1'
         starts = []
         for n in self._robots:
             p = self.sticks[n].playing
-            if p is None or p.frame == before[n]:
+            if p is None or p.frame == before[n] or is_beacon(p.frame) != beacon:
                 return
             starts.append(round(p.since * 1e9) + self._starts.mono_to_wall_ns)
         record.phase_ms[name] = round((max(starts) - ph.start) / 1e6, 2)

@@ -15,6 +15,7 @@ from evlc_ros.link.frame import (
     FrameFormat,
     ReplayWindow,
     frame_length,
+    is_beacon,
     load_key,
     pack,
     unpack,
@@ -72,6 +73,10 @@ def test_beacon_is_eight_bytes() -> None:
     assert back == frame
     assert back.beacon
     assert not Frame(2, 4100, None, b'x').beacon
+    assert is_beacon(raw)
+    assert is_beacon(pack(frame, key=KEY))  # with a MAC: header 0x30
+    assert not is_beacon(pack(Frame(2, 4100, SwingMessage(1.0, 1))))
+    assert not is_beacon(b'')
 
 
 def test_swing_frame_is_twelve_bytes() -> None:

@@ -17,7 +17,12 @@ class NodeProcess:
     """``python -m evlc_ros.nodes.<name> --ros-args -p k:=v ...`` with its output in a file."""
 
     def __init__(
-        self, module: str, params: dict[str, Any], log: Path, extra: tuple[str, ...] = ()
+        self,
+        module: str,
+        params: dict[str, Any],
+        log: Path,
+        extra: tuple[str, ...] = (),
+        env: dict[str, str] | None = None,
     ) -> None:
         args = [sys.executable, '-m', module, '--ros-args']
         for k, v in params.items():
@@ -30,7 +35,11 @@ class NodeProcess:
         self.log = log
         self._fh = log.open('w')
         self.proc = subprocess.Popen(
-            args, env=dict(os.environ), stdout=self._fh, stderr=subprocess.STDOUT, cwd=ROOT
+            args,
+            env={**os.environ, **(env or {})},
+            stdout=self._fh,
+            stderr=subprocess.STDOUT,
+            cwd=ROOT,
         )
 
     def alive(self) -> bool:

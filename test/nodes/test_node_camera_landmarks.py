@@ -34,12 +34,17 @@ def test_camera_to_landmarks_with_a_dropout(rclpy_context: Any, tmp_path: Path) 
     diag = Diagnostics(node)
     got: list[Any] = []
     node.create_subscription(LandmarkArray, 'landmarks', got.append, 50)
+    # 640 x 480 RGB is 922 KB, more than Fast DDS's default 512 KB shared-memory segment: a
+    # best-effort image would go over UDP in 64 KB fragments, and on a loaded machine (the whole
+    # suite) the landmark node got 6 of 550 images. The large-segment profile carries it whole.
+    dds = {'FASTRTPS_DEFAULT_PROFILES_FILE': str(ROOT / 'config/dds/fastdds_localhost_large.xml')}
     cam = NodeProcess('evlc_ros.nodes.usb_cam', {
         'backend': 'file', 'file_path': str(folder), 'framerate': 20.0,
         'camera_info_url': f'file://{ROOT}/config/rgb_camera_info.yaml',
         'camera_name': 'rgb_camera', 'reconnect_min_s': 0.1, 'reconnect_max_s': 0.3,
-    }, tmp_path / 'usb_cam.log')  # fmt: skip
-    lm = NodeProcess('evlc_ros.nodes.landmark', {'hfov_deg': 20.0}, tmp_path / 'landmark.log')
+    }, tmp_path / 'usb_cam.log', env=dds)  # fmt: skip
+    lm = NodeProcess('evlc_ros.nodes.landmark', {'hfov_deg': 20.0}, tmp_path / 'landmark.log',
+                     env=dds)  # fmt: skip
     procs = (cam, lm)
     try:
         # bearings from camera_info (60 degrees), not from the wrong hfov parameter, once the
