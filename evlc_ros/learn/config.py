@@ -15,6 +15,7 @@ import yaml
 from evlc_ros.swing.layout import Mode
 
 CRITICS = ('predictive', 'mlp')
+CREDITS = ('team', 'difference')
 
 
 @dataclass
@@ -25,6 +26,10 @@ class TrainConfig:
         mode: communication mode.
         vlc_reward: VLC reward per received message (event-VLC only; 0 = ablation without it).
         critic: 'predictive' (the paper's f + C) or 'mlp' (ablation: C alone).
+        credit: the training reward of each robot: 'team' (the env's: the team penalty, the
+            same for all) or 'difference' (the team penalty's difference reward: what the
+            team would lose without this robot, i.e. the landmarks only it sees;
+            ``SwingConfig.credit``). Evaluation is the same either way (landmarks in sight).
         seed: seeds torch, the exploration/replay stream and the training episodes.
         episodes: training episodes (each 20 steps).
         envs: environments stepped in lock-step (one batched actor call per step).
@@ -58,6 +63,7 @@ class TrainConfig:
     mode: str = Mode.EVENT_VLC.value
     vlc_reward: float = 0.1
     critic: str = 'predictive'
+    credit: str = 'team'
     seed: int = 0
     episodes: int = 4000
     envs: int = 8
@@ -99,6 +105,8 @@ class TrainConfig:
         self.mode = Mode(self.mode).value
         if self.critic not in CRITICS:
             raise ValueError(f'critic must be one of {CRITICS}, got {self.critic!r}')
+        if self.credit not in CREDITS:
+            raise ValueError(f'credit must be one of {CREDITS}, got {self.credit!r}')
         for name in ('episodes', 'envs', 'batch', 'hidden', 'eval_episodes', 'buffer_episodes',
                      'eval_every', 'checkpoint_every'):  # fmt: skip
             if getattr(self, name) < 1:

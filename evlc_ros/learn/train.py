@@ -103,7 +103,7 @@ def numpy_policy(actor: torch.nn.Module, mode: Mode | str) -> SwingPolicy:
 
 def env_config(cfg: TrainConfig) -> SwingConfig:
     """The env configuration of a training run."""
-    return SwingConfig(mode=Mode(cfg.mode), vlc_reward=cfg.vlc_reward)
+    return SwingConfig(mode=Mode(cfg.mode), vlc_reward=cfg.vlc_reward, credit=cfg.credit)
 
 
 def validate(actor: torch.nn.Module, cfg: TrainConfig, episodes: int, seed: int) -> EvalResult:

@@ -44,6 +44,11 @@ class SwingConfig:
         vlc_reward: reward per message a robot receives in a step, event-VLC mode only (0 for the
             ablation without the VLC reward).
         landmark_penalty: team penalty per landmark no robot sees, given to every robot.
+        credit: 'team' (the reward above, the same for every robot: the paper's) or
+            'difference', a training option: robot i gets the team penalty's difference
+            reward, G - G without robot i = ``landmark_penalty`` x the landmarks only robot i
+            sees, which says which robot a landmark's loss or gain is owed to (plus its VLC
+            reward in event-VLC).
         max_steps: steps (turns) per episode.
         fov_deg: field of view.
         max_turn_deg: largest turn per step; the action in [-1, 1] is scaled by it.
@@ -53,10 +58,15 @@ class SwingConfig:
     mode: Mode = Mode.EVENT_VLC
     vlc_reward: float = 0.1
     landmark_penalty: float = 1.0
+    credit: str = 'team'
     max_steps: int = STEPS_PER_EPISODE
     fov_deg: float = FOV_DEG
     max_turn_deg: float = MAX_TURN_DEG
     pixels: int = geo.PIXELS
+
+    def __post_init__(self) -> None:
+        if self.credit not in ('team', 'difference'):
+            raise ValueError(f"credit must be 'team' or 'difference', got {self.credit!r}")
 
 
 @dataclass
@@ -227,10 +237,15 @@ class SimpleSwingEnv(ParallelEnv):  # type: ignore[misc]  # pettingzoo is untype
                 self.angles[k] = apply_action(self.angles[k], a, cfg.max_turn_deg)
         self.t += 1
         obs, n_received = self._sense_and_exchange()
-        missed = N_LANDMARKS - int(self.records[-1].landmarks_in_sight.sum())
-        team = -cfg.landmark_penalty * missed
+        seen = self.records[-1].seen[:, N_ROBOTS:]  # (robots, landmarks)
+        if cfg.credit == 'difference':
+            only = seen & (seen.sum(axis=0) == 1)
+            base = [cfg.landmark_penalty * float(only[k].sum()) for k in range(N_ROBOTS)]
+        else:
+            missed = N_LANDMARKS - int(seen.any(axis=0).sum())
+            base = [-cfg.landmark_penalty * missed] * N_ROBOTS
         vlc = cfg.vlc_reward if cfg.mode is Mode.EVENT_VLC else 0.0
-        rewards = {a: team + vlc * n_received[k] for k, a in enumerate(AGENTS)}
+        rewards = {a: base[k] + vlc * n_received[k] for k, a in enumerate(AGENTS)}
         done = self.t >= cfg.max_steps
         terminations = dict.fromkeys(AGENTS, False)
         truncations = dict.fromkeys(AGENTS, done)

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from evlc_ros.learn.config import TrainConfig, parse_config
+from evlc_ros.learn.train import env_config
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -26,6 +27,9 @@ def test_refuses_bad_values(tmp_path: Path) -> None:
         TrainConfig.from_dict({'lr': 1.0})
     with pytest.raises(ValueError, match='critic'):
         TrainConfig(critic='transformer')
+    with pytest.raises(ValueError, match='credit'):
+        TrainConfig(credit='shapley')
+    assert env_config(TrainConfig(credit='difference')).credit == 'difference'
     with pytest.raises(ValueError, match='multiples of envs'):
         TrainConfig(envs=8, eval_every=100)
     with pytest.raises(ValueError, match='gamma'):

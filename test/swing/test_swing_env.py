@@ -8,7 +8,7 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from evlc_ros.swing import layout as lay
 from evlc_ros.swing.env import AGENTS, SimpleSwingEnv, SwingConfig, apply_action
-from evlc_ros.swing.layout import FRAME_SIZE, MESSAGE_SIZE, MESSAGES, SIGHTINGS, Mode
+from evlc_ros.swing.layout import FRAME_SIZE, MESSAGE_SIZE, MESSAGES, N_ROBOTS, SIGHTINGS, Mode
 from evlc_ros.swing.policies import RandomPolicy
 
 MODES = [m.value for m in Mode]
@@ -19,7 +19,7 @@ POS = [(0.0, -17.5), (-15.155, 8.75), (15.155, 8.75), (-7.578, -4.375), (5.0, 0.
 ANGLES = [90.0, 0.0, 180.0]
 
 
-def _hand(mode: str, **kw: float) -> tuple[SimpleSwingEnv, dict[str, np.ndarray]]:
+def _hand(mode: str, **kw: float | str) -> tuple[SimpleSwingEnv, dict[str, np.ndarray]]:
     env = SimpleSwingEnv(mode, **kw)
     obs, _ = env.reset(seed=0, options={'positions': POS, 'angles': ANGLES})
     return env, obs
@@ -182,6 +182,21 @@ def test_rewards(mode: str, vlc: float, want: list[float]) -> None:
     assert env.records[-1].landmarks_in_sight.tolist() == [False, True, True]
     links = len(env.records[-1].received[0]) if mode == 'event-vlc' else 0
     assert [rew[a] for a in AGENTS] == pytest.approx([-1.0 + vlc * links, -1.0, -1.0])
+
+
+def test_difference_rewards_pay_each_robot_the_landmarks_only_it_sees() -> None:
+    env, _ = _hand('radio', credit='difference')
+    _, rew, *_ = env.step({})
+    seen = env.records[-1].seen[:, N_ROBOTS:]
+    only = (seen & (seen.sum(axis=0) == 1)).sum(axis=1)
+    assert [rew[a] for a in AGENTS] == pytest.approx(only.tolist())
+    assert max(only) >= 1  # the hand layout: some landmark has one watcher
+    # G - G without robot i: removing robot i loses exactly its own landmarks.
+    for k in range(N_ROBOTS):
+        rest = np.delete(seen, k, axis=0).any(axis=0).sum()
+        assert rew[AGENTS[k]] == seen.any(axis=0).sum() - rest
+    with pytest.raises(ValueError, match='credit'):
+        SwingConfig(credit='shapley')
 
 
 def test_config_and_spaces() -> None:
