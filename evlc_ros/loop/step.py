@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from evlc_ros.link.frame import CRC_BYTES, SWING_BYTES
+from evlc_ros.link.frame import CRC_BYTES, MAC_BYTES, SWING_BYTES
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US, MAX_UNITS, SYMBOLS_PER_BYTE
 
 NS_PER_S = 1_000_000_000
@@ -29,6 +29,12 @@ BEACON_FRAME_BYTES = 1 + 1 + 2 + CRC_BYTES
 MAX_TURN_DEG = 30.0
 #: Added to the turn phase (see StepTiming.turn_ns).
 SETTLE_NS = 1_000_000
+
+
+def frame_sizes(mac: bool) -> tuple[int, int]:
+    """(state frame, beacon) bytes, with the 4-byte MAC of authenticated frames or without."""
+    extra = MAC_BYTES if mac else 0
+    return SWING_FRAME_BYTES + extra, BEACON_FRAME_BYTES + extra
 
 
 def worst_frame_us(base_period_us: int, frame_bytes: int = SWING_FRAME_BYTES) -> int:

@@ -15,7 +15,7 @@ from evlc_msgs.msg import Step
 from rclpy.node import Node
 
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
-from evlc_ros.loop.step import StepTiming
+from evlc_ros.loop.step import StepTiming, frame_sizes
 from evlc_ros.ros.convert import step_to_msg
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
@@ -43,6 +43,8 @@ class StepClockConfig:
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
     plays: int = param(2, 'frames a window holds at least (window_s 0)', min_value=1,
                        max_value=100, read_only=True)  # fmt: skip
+    mac_frames: bool = param(False, "the robots' frames carry a MAC (their key_file): windows "
+                             'sized for 4 more bytes a frame', read_only=True)  # fmt: skip
     decide_s: float = param(0.025, 'decide allowance after the windows, s', min_value=0.0,
                             max_value=60.0, read_only=True)  # fmt: skip
     steps: int = param(20, 'turns per episode', min_value=1, max_value=1_000_000,
@@ -52,9 +54,11 @@ class StepClockConfig:
 
     def timing(self) -> StepTiming:
         """The step timing these parameters give."""
+        frame_bytes, beacon_bytes = frame_sizes(self.mac_frames)
         return StepTiming(self.base_period_us, self.servo_speed_dps, self.latency_s,
                           self.window_s, self.decide_s, plays=self.plays,
-                          identify_latency_s=self.identify_latency_s)  # fmt: skip
+                          identify_latency_s=self.identify_latency_s,
+                          frame_bytes=frame_bytes, beacon_bytes=beacon_bytes)  # fmt: skip
 
     def __post_init__(self) -> None:
         self.timing()

@@ -40,7 +40,7 @@ from evlc_ros.hw.m5stick_sim import SimM5Stick
 from evlc_ros.hw.servo_sim import SimServo
 from evlc_ros.link.frame import FrameError, is_beacon, unpack
 from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
-from evlc_ros.loop.step import Phases, StepTiming, namespace
+from evlc_ros.loop.step import Phases, StepTiming, frame_sizes, namespace
 from evlc_ros.ros.convert import ns_to_time, step_to_msg, world_state_to_msg
 from evlc_ros.ros.diagnostics import OK, WARN, Diagnostics
 from evlc_ros.ros.params import ParamBinding, param
@@ -94,6 +94,8 @@ class WorldNodeConfig:
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
     plays: int = param(2, 'frames a window holds at least (window_s 0)', min_value=1,
                        max_value=100, read_only=True)  # fmt: skip
+    mac_frames: bool = param(False, "the robots' frames carry a MAC (their key_file): windows "
+                             'sized for 4 more bytes a frame', read_only=True)  # fmt: skip
     decide_s: float = param(0.025, 'real time: decide allowance after the windows, s',
                             min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
     slice_ms: float = param(50.0, 'real time: windows are simulated in slices at most this '
@@ -141,10 +143,12 @@ class WorldNodeConfig:
 
     def world_config(self) -> WorldConfig:
         """The ROS-free run configuration."""
+        frame_bytes, beacon_bytes = frame_sizes(self.mac_frames)
         timing = StepTiming(
             base_period_us=self.base_period_us, servo_speed_dps=self.servo_speed_dps,
             latency_s=self.latency_s, window_s=self.window_s, decide_s=self.decide_s,
             plays=self.plays, identify_latency_s=self.identify_latency_s,
+            frame_bytes=frame_bytes, beacon_bytes=beacon_bytes,
         )  # fmt: skip
         return WorldConfig(
             n_robots=self.n_robots, mode=Mode(self.mode), seed=self.seed,
