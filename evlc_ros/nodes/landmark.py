@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import cv2
+import numpy as np
 from evlc_msgs.msg import Landmark as LandmarkMsg
 from evlc_msgs.msg import LandmarkArray
 from rclpy.node import Node
@@ -89,6 +90,9 @@ class LandmarkNode(Node):
         super().__init__('landmark', **kwargs)
         self._params = ParamBinding(self, LandmarkNodeConfig, self._on_change)
         self._detector = LandmarkDetector(self._params.config.detector())
+        # OpenCV sets up its functions on their first call: 14 ms for the first 320 x 240
+        # frame against 6 after; done here, the first frame of a run is not late for its step.
+        self._detector.detect(np.random.default_rng(0).integers(0, 256, (48, 64, 3), np.uint8))
         self._camera: Camera | None = None
         self._stats: Counter[str] = Counter()
         self._last_bits = 0
