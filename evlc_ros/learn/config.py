@@ -12,10 +12,10 @@ from typing import Any
 
 import yaml
 
+from evlc_ros.swing.env import CREDITS
 from evlc_ros.swing.layout import Mode
 
 CRITICS = ('predictive', 'mlp')
-CREDITS = ('team', 'difference')
 
 
 @dataclass

@@ -14,54 +14,27 @@ from typing import Any
 from evlc_msgs.msg import Step
 from rclpy.node import Node
 
-from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
-from evlc_ros.loop.step import StepTiming, frame_sizes
 from evlc_ros.ros.convert import step_to_msg
 from evlc_ros.ros.node import run_node
 from evlc_ros.ros.params import ParamBinding, param
 from evlc_ros.ros.qos import RELIABLE_10
+from evlc_ros.ros.step_params import StepTimingParams
 from evlc_ros.swing.layout import Mode
 
 
 @dataclass(frozen=True)
-class StepClockConfig:
-    """Parameters of the step_clock node."""
+class StepClockConfig(StepTimingParams):
+    """Parameters of the step_clock node (the step timing's first, ``StepTimingParams``)."""
 
     mode: str = param('event-vlc', 'communication mode announced to the robots',
                       choices=tuple(str(m) for m in Mode), read_only=True)  # fmt: skip
-    base_period_us: int = param(DEFAULT_BASE_PERIOD_US, 'LED line-code base period, us',
-                                min_value=10, max_value=1_000_000, read_only=True)  # fmt: skip
-    servo_speed_dps: float = param(300.0, 'turntable speed limit, deg/s (sets the turn phase)',
-                                   min_value=1.0, max_value=10_000.0, read_only=True)  # fmt: skip
-    latency_s: float = param(0.005, 'exchange window: frame 2 latency allowance, s',
-                             min_value=0.0, max_value=10.0, read_only=True)  # fmt: skip
-    identify_latency_s: float = param(0.005, 'identify window: allowance, s (the beacon '
-                                      'plays before sense)', min_value=0.0,
-                                      max_value=10.0, read_only=True)  # fmt: skip
-    window_s: float = param(0.0, 'length of each window, s (0: plays worst-case frames of '
-                            'the window, beacons or state frames, + its allowance)',
-                            min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
-    plays: int = param(2, 'frames a window holds at least (window_s 0)', min_value=1,
-                       max_value=100, read_only=True)  # fmt: skip
-    mac_frames: bool = param(False, "the robots' frames carry a MAC (their key_file): windows "
-                             'sized for 4 more bytes a frame', read_only=True)  # fmt: skip
-    decide_s: float = param(0.025, 'decide allowance after the windows, s', min_value=0.0,
-                            max_value=60.0, read_only=True)  # fmt: skip
     steps: int = param(20, 'turns per episode', min_value=1, max_value=1_000_000,
                        read_only=True)  # fmt: skip
     episodes: int = param(0, 'episodes to run (0: until stopped)', min_value=0,
                           max_value=1_000_000, read_only=True)  # fmt: skip
 
-    def timing(self) -> StepTiming:
-        """The step timing these parameters give."""
-        frame_bytes, beacon_bytes = frame_sizes(self.mac_frames)
-        return StepTiming(self.base_period_us, self.servo_speed_dps, self.latency_s,
-                          self.window_s, self.decide_s, plays=self.plays,
-                          identify_latency_s=self.identify_latency_s,
-                          frame_bytes=frame_bytes, beacon_bytes=beacon_bytes)  # fmt: skip
-
     def __post_init__(self) -> None:
-        self.timing()
+        self.step_timing()
 
 
 class StepClockNode(Node):
@@ -71,7 +44,7 @@ class StepClockNode(Node):
         super().__init__('step_clock', **kwargs)
         self._params = ParamBinding(self, StepClockConfig)
         cfg = self._params.config
-        self._timing = cfg.timing()
+        self._timing = cfg.step_timing()
         self._pub = self.create_publisher(Step, '/step', RELIABLE_10)
         self._episode, self._step = 0, 0
         self.create_timer(self._timing.period_ns / 1e9, self._tick)

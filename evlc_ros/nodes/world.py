@@ -39,12 +39,12 @@ from std_msgs.msg import Float64
 from evlc_ros.hw.m5stick_sim import SimM5Stick
 from evlc_ros.hw.servo_sim import SimServo
 from evlc_ros.link.frame import FrameError, is_beacon, unpack
-from evlc_ros.link.linecode import DEFAULT_BASE_PERIOD_US
-from evlc_ros.loop.step import Phases, StepTiming, frame_sizes, namespace
+from evlc_ros.loop.step import Phases, namespace
 from evlc_ros.ros.convert import ns_to_time, step_to_msg, world_state_to_msg
 from evlc_ros.ros.diagnostics import OK, WARN, Diagnostics
 from evlc_ros.ros.params import ParamBinding, param
 from evlc_ros.ros.qos import RELIABLE_10
+from evlc_ros.ros.step_params import StepTimingParams
 from evlc_ros.swing.harness import EVAL_SEED
 from evlc_ros.swing.layout import LAYOUT_VERSION, Mode, SwingMessage
 from evlc_ros.world.state import LedPlay, Phase, WorldState
@@ -64,8 +64,8 @@ BARRIER_POLL_S = 0.05
 
 
 @dataclass(frozen=True)
-class WorldNodeConfig:
-    """Parameters of the world node."""
+class WorldNodeConfig(StepTimingParams):
+    """Parameters of the world node (the step timing's first, ``StepTimingParams``)."""
 
     mode: str = param('event-vlc', 'communication mode of the run',
                       choices=tuple(str(m) for m in Mode), read_only=True)  # fmt: skip
@@ -78,26 +78,8 @@ class WorldNodeConfig:
     steps: int = param(20, 'turns per episode', min_value=1, max_value=10_000, read_only=True)
     lockstep: bool = param(True, 'sim time, every phase waits for every robot (else real time)',
                            read_only=True)  # fmt: skip
-    base_period_us: int = param(DEFAULT_BASE_PERIOD_US, 'LED line-code base period, us',
-                                min_value=10, max_value=1_000_000, read_only=True)  # fmt: skip
     pulse_us: int = param(0, 'LED pulse length, us (0: the line code default)', min_value=0,
                           max_value=1_000_000, read_only=True)  # fmt: skip
-    servo_speed_dps: float = param(300.0, 'turntable speed limit, deg/s', min_value=1.0,
-                                   max_value=10_000.0, read_only=True)  # fmt: skip
-    latency_s: float = param(0.005, 'exchange window: frame 2 latency allowance, s',
-                             min_value=0.0, max_value=10.0, read_only=True)  # fmt: skip
-    identify_latency_s: float = param(0.005, 'identify window: allowance, s (the beacon '
-                                      'plays before sense)', min_value=0.0,
-                                      max_value=10.0, read_only=True)  # fmt: skip
-    window_s: float = param(0.0, 'length of each window, s (0: plays worst-case frames of '
-                            'the window, beacons or state frames, + its allowance)',
-                            min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
-    plays: int = param(2, 'frames a window holds at least (window_s 0)', min_value=1,
-                       max_value=100, read_only=True)  # fmt: skip
-    mac_frames: bool = param(False, "the robots' frames carry a MAC (their key_file): windows "
-                             'sized for 4 more bytes a frame', read_only=True)  # fmt: skip
-    decide_s: float = param(0.025, 'real time: decide allowance after the windows, s',
-                            min_value=0.0, max_value=60.0, read_only=True)  # fmt: skip
     slice_ms: float = param(50.0, 'real time: windows are simulated in slices at most this '
                             'long, ms', min_value=0.1, max_value=10_000.0,
                             read_only=True)  # fmt: skip
@@ -143,13 +125,7 @@ class WorldNodeConfig:
 
     def world_config(self) -> WorldConfig:
         """The ROS-free run configuration."""
-        frame_bytes, beacon_bytes = frame_sizes(self.mac_frames)
-        timing = StepTiming(
-            base_period_us=self.base_period_us, servo_speed_dps=self.servo_speed_dps,
-            latency_s=self.latency_s, window_s=self.window_s, decide_s=self.decide_s,
-            plays=self.plays, identify_latency_s=self.identify_latency_s,
-            frame_bytes=frame_bytes, beacon_bytes=beacon_bytes,
-        )  # fmt: skip
+        timing = self.step_timing()
         return WorldConfig(
             n_robots=self.n_robots, mode=Mode(self.mode), seed=self.seed,
             episodes=self.episodes, steps=self.steps, lockstep=self.lockstep, timing=timing,
@@ -499,9 +475,8 @@ class WorldNode(Node):
         self._window(ph.sense, ph.identify_end)
         self._arrivals('frame 1', before, ph, record)
         self._wait('frame 2', lambda n: self._frame(n) != frames[n], record)
-        frames_1 = {n: self._frame(n) for n in self._robots}
         self._window(ph.identify_end, ph.exchange_end)
-        self._arrivals('frame 2', frames_1, ph, record)
+        self._arrivals('frame 2', frames, ph, record)
         record.tx = [self._payload_bits(n) for n in self._robots]
         return record
 

@@ -35,6 +35,10 @@ STEPS_PER_EPISODE = 20
 STATE_SIZE = 2 * geo.N_ENTITIES + N_ROBOTS + N_ROBOTS * geo.N_ENTITIES
 
 
+#: SwingConfig.credit: the team penalty for all (the paper's), or each robot's difference reward.
+CREDITS = ('team', 'difference')
+
+
 @dataclass(frozen=True)
 class SwingConfig:
     """Task parameters; the defaults are the issue's rules.
@@ -65,8 +69,8 @@ class SwingConfig:
     pixels: int = geo.PIXELS
 
     def __post_init__(self) -> None:
-        if self.credit not in ('team', 'difference'):
-            raise ValueError(f"credit must be 'team' or 'difference', got {self.credit!r}")
+        if self.credit not in CREDITS:
+            raise ValueError(f'credit must be one of {CREDITS}, got {self.credit!r}')
 
 
 @dataclass

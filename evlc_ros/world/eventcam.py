@@ -250,9 +250,8 @@ class SimEventCamera:
         t0, t1 = state.t_ns // 1000, state.end_ns // 1000
         if t1 < t0:
             raise ValueError(f'window ends before it starts: [{state.t_ns}, {state.end_ns})')
-        made = self.restarts
-        sim = self._simulator_for(state.seed, t0)
-        fresh = self._prepared or self.restarts > made  # nothing before this window to darken
+        sim, made = self._simulator_for(state.seed, t0)
+        fresh = self._prepared or made  # nothing before this window to darken
         self._prepared = False
         if not fresh and t0 > sim.t_us:
             # The gap (the turn): LEDs dark, new geometry from its start, settle in the dark.
@@ -288,14 +287,12 @@ class SimEventCamera:
         time, it is not in the identify window's decoding. The events are the same either way
         (a lockstep run's records do not change). Returns whether one was made.
         """
-        before = self.restarts
-        self._simulator_for(state.seed, state.t_ns // 1000)
-        made = self.restarts > before
+        _, made = self._simulator_for(state.seed, state.t_ns // 1000)
         self._prepared = self._prepared or made  # a repeated SENSE keeps the first's
         return made
 
-    def _simulator_for(self, world_seed: int, t0_us: int) -> Simulator:
-        """The simulator of a window from ``t0_us``: the current one, or a new one."""
+    def _simulator_for(self, world_seed: int, t0_us: int) -> tuple[Simulator, bool]:
+        """The simulator of a window from ``t0_us`` and whether it is new (else the current)."""
         seed = int(np.random.SeedSequence([world_seed, self.robot]).generate_state(1)[0])
         sim = self._sim
         if (
@@ -304,8 +301,8 @@ class SimEventCamera:
             or t0_us < sim.t_us
             or t0_us - sim.t_us > MAX_DARK_GAP_US
         ):
-            sim = self._new_simulator(seed, t0_us - self.warmup_us)
-        return sim
+            return self._new_simulator(seed, t0_us - self.warmup_us), True
+        return sim, False
 
     def _new_simulator(self, seed: int, t0_us: int) -> Simulator:
         scene = Scene(sensor=self.sensor, camera=Camera(hfov_deg=self.hfov_deg), seed=seed)
