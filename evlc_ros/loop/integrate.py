@@ -128,6 +128,7 @@ class StepAssembler:
         n_robots: int = N_ROBOTS,
         seed: int = 0,
         grace_ns: int = DEFAULT_GRACE_NS,
+        early: bool = True,
     ) -> None:
         """Create the assembler of robot number ``robot``.
 
@@ -138,6 +139,9 @@ class StepAssembler:
             seed: run seed for the radio order.
             grace_ns: real-time fallback: build with what arrived once the clock passes
                 ``exchange_end + grace_ns`` (>= 0).
+            early: end the exchange window as soon as every robot seen in the identify
+                window has had a frame with a payload decoded in it (see
+                :meth:`exchange_done_ns`); False: always at ``exchange_end``.
 
         Raises:
             ValueError: robot out of range, another robot count than the layout's, negative grace.
@@ -154,6 +158,7 @@ class StepAssembler:
         self.n_robots = n_robots
         self.seed = seed
         self.grace_ns = grace_ns
+        self.early = early
         self.history = ObservationHistory()
         self.counters: Counter[str] = Counter()
         self.current: StepInfo | None = None
@@ -272,7 +277,7 @@ class StepAssembler:
             missing.append('joint_state')
         if not any(t >= ph.sense for t, _ in self._landmarks):
             missing.append('landmarks')
-        if self.progress_ns is None or self.progress_ns < ph.exchange_end:
+        if self.exchange_done_ns(ph) is None:
             missing.append('decoder')
         # The radio frames of every other robot, unless the exchange window is over on the
         # clock (a real-time robot whose frame did not come missed its phase).
@@ -291,6 +296,34 @@ class StepAssembler:
                 last[sender] = (t, payload)
         return {s: p for s, (_, p) in last.items()}
 
+    def exchange_done_ns(self, ph: Phases) -> int | None:
+        """Where the decoder's part of the step ends: the last array stamp it takes, or None.
+
+        ``exchange_end`` once the decoder's progress reaches it. Early (``early``): the stamp
+        of the first array of the exchange window by which every sender decoded in the
+        identify window has had a frame with a payload (its frame 2) decoded, or
+        ``identify_end`` when the identify window saw nobody. Nothing else can come: the
+        camera does not move between the windows, and a robot missed in the identify window
+        but decoded in the exchange one is rare (1 of 882 robot-steps in a lockstep and a
+        real-time demo run, 2026-12-24). Later frames (the retry plays) are left out, so the
+        observation depends only on the frames up to that stamp, as lockstep needs.
+        """
+        progress = self.progress_ns
+        if progress is None or progress < ph.identify_end:
+            return None
+        if not self.early:
+            return ph.exchange_end if progress >= ph.exchange_end else None
+        arrays = sorted(self._arrays, key=lambda a: a[0])
+        seen = {f.sender for t, fs in arrays if ph.sense <= t < ph.identify_end for f in fs}
+        if not seen:
+            return ph.identify_end
+        for t, fs in arrays:
+            if ph.identify_end <= t < ph.exchange_end:
+                seen -= {f.sender for f in fs if f.payload is not None}
+                if not seen:
+                    return t
+        return ph.exchange_end if progress >= ph.exchange_end else None
+
     def _prune(self, sense_ns: int) -> None:
         # Keep the newest joint state / landmarks before sense as a fallback value.
         self._joints = _from(self._joints, sense_ns)
@@ -308,9 +341,10 @@ class StepAssembler:
             self.counters[f'missing_{m}'] += 1
         angle = self._at_sense(self._joints, ph.sense)
         bits = self._at_sense(self._landmarks, ph.sense)
+        until = self.exchange_done_ns(ph)
         frame = swing_frame(
             self.mode, self.index, 0.0 if angle is None else float(angle),
-            0 if bits is None else int(bits), *self._sightings_and_received(info),
+            0 if bits is None else int(bits), *self._sightings_and_received(info, until),
         )  # fmt: skip
         if info.step == 0 or info.episode != self._last_episode:
             self.history.clear()
@@ -330,13 +364,16 @@ class StepAssembler:
         before = [v for t, v in buf if t < sense]
         return before[-1] if before else None
 
-    def _sightings_and_received(self, info: StepInfo) -> tuple[list[Sighting], list[Received]]:
+    def _sightings_and_received(
+        self, info: StepInfo, until: int | None
+    ) -> tuple[list[Sighting], list[Received]]:
+        # until: the last array stamp taken (exchange_done_ns); None (a late build): all.
         ph = info.phases
         bearings: dict[int, list[float]] = {}
         exchange: dict[int, SwingMessage] = {}
         for stamp, frames in sorted(self._arrays, key=lambda a: a[0]):
             window = ph.window_of(stamp)
-            if window is None:
+            if window is None or (until is not None and stamp > until):
                 continue
             for f in frames:
                 bearings.setdefault(f.sender, []).append(float(f.bearing_deg))

@@ -48,6 +48,10 @@ class IntegrationConfig:
         0.02, 'real time: build with what arrived once the clock passes exchange_end by this, s',
         min_value=0.0, max_value=10.0,
     )  # fmt: skip
+    early_exchange_end: bool = param(
+        True, 'build the observation once every robot seen in the identify window has had its '
+        'frame 2 decoded, not at exchange_end (docs/loop.md)', read_only=True,
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         if self.n_robots != N_ROBOTS:
@@ -83,7 +87,7 @@ class IntegrationNode(Node):
     def _make(cfg: IntegrationConfig) -> StepAssembler:
         return StepAssembler(
             cfg.robot_id, cfg.mode, n_robots=cfg.n_robots, seed=cfg.seed,
-            grace_ns=round(cfg.grace_s * 1e9),
+            grace_ns=round(cfg.grace_s * 1e9), early=cfg.early_exchange_end,
         )  # fmt: skip
 
     def _on_change(self, old: IntegrationConfig, new: IntegrationConfig) -> None:

@@ -56,6 +56,8 @@ from evlc_ros.world.world import (
     commanded_turn_ns,
     compare_observations,
     decision_times,
+    first_play_end_ns,
+    frame_cuts,
     score_links,
 )
 
@@ -86,6 +88,10 @@ class WorldNodeConfig(StepTimingParams):
     slice_tail_ms: float = param(
         5.0, "real time: a window's last slice, ms; those before it double up to slice_ms (0: "
         'all slice_ms)', min_value=0.0, max_value=10_000.0, read_only=True,
+    )  # fmt: skip
+    slice_at_frames: bool = param(
+        True, "real time: also end an exchange window's slice just after each stick's first "
+        'play of frame 2, so that the decoders see it at once', read_only=True,
     )  # fmt: skip
     turn_phase: str = param(
         'full', "real time: the turn phase lasts a full 30-degree turn ('full') or the largest "
@@ -130,6 +136,7 @@ class WorldNodeConfig(StepTimingParams):
             n_robots=self.n_robots, mode=Mode(self.mode), seed=self.seed,
             episodes=self.episodes, steps=self.steps, lockstep=self.lockstep, timing=timing,
             pulse_us=self.pulse_us, slice_ms=self.slice_ms, slice_tail_ms=self.slice_tail_ms,
+            slice_at_frames=self.slice_at_frames,
             barrier_timeout_s=self.barrier_timeout_s,
         )  # fmt: skip
 
@@ -475,7 +482,7 @@ class WorldNode(Node):
         self._window(ph.sense, ph.identify_end)
         self._arrivals('frame 1', before, ph, record)
         self._wait('frame 2', lambda n: self._frame(n) != frames[n], record)
-        self._window(ph.identify_end, ph.exchange_end)
+        self._window(ph.identify_end, ph.exchange_end, exchange=True)
         self._arrivals('frame 2', frames, ph, record)
         record.tx = [self._payload_bits(n) for n in self._robots]
         return record
@@ -546,20 +553,58 @@ class WorldNode(Node):
                 out.append(self._starts.play(n, p.frame, p.period_us, p.pulse_us, p.since, t0_ns))
         return tuple(out)
 
-    def _window(self, t0: int, t1: int) -> None:
-        """The events of [t0, t1): one request in lockstep, slices as they pass in real time."""
+    def _window(self, t0: int, t1: int, exchange: bool = False) -> None:
+        """The events of [t0, t1): one request in lockstep, slices as they pass in real time.
+
+        ``exchange``: the exchange window, whose slices also end after the frames 2
+        (``slice_at_frames``).
+        """
         run = self._run
         if self._cfg.lockstep:
             self._state_pub.publish(world_state_to_msg(run.state(Phase.WINDOW, t0, t1,
                                                                  self._plays(t0))))  # fmt: skip
             self._set_time(t1)
             return
-        for a, b in self._cfg.slices(t0, t1):
+        ends = [b for _, b in self._cfg.slices(t0, t1)]
+        cut = exchange and self._cfg.slice_at_frames
+        a = t0
+        while a < t1 and not self._stop.is_set():
+            b = min(e for e in ends if e > a)
+            if cut:
+                b = self._sleep_to_cut(a, b)
+            else:
+                self._set_time(b)  # sleeps until the slice has passed
             if self._stop.is_set():
                 return
-            self._set_time(b)  # sleeps until the slice has passed
             self._state_pub.publish(world_state_to_msg(run.state(Phase.WINDOW, a, b,
                                                                  self._plays(a))))  # fmt: skip
+            a = b
+
+    def _sleep_to_cut(self, a: int, b: int) -> int:
+        """Real time: sleep until the end of the slice from ``a`` (``frame_cuts``); return it.
+
+        A frame 2 reaching a stick during the sleep (the stick's ``on_play`` pokes the lock)
+        may move the end earlier.
+        """
+        while True:
+            with self._lock:
+                seen = self._changes
+            ends = []
+            for stick in self.sticks.values():
+                p = stick.playing
+                if p is not None and not is_beacon(p.frame):
+                    since = round(p.since * 1e9) + self._starts.mono_to_wall_ns
+                    ends.append(first_play_end_ns(since, p.frame, p.period_us))
+            end = frame_cuts(ends, a, b)
+            delay = (end - time.time_ns()) / 1e9
+            if delay <= 0 or self._stop.is_set():
+                break
+            with self._lock:
+                if self._changes == seen:
+                    self._lock.wait(min(delay, BARRIER_POLL_S))
+        for servo in self.servos.values():
+            servo.poll()
+        return end
 
     def _payload_bits(self, n: int) -> int:
         frame = self._frame(n)

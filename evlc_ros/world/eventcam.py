@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -137,6 +137,33 @@ def switch_us(old: LedPlay | None, new: LedPlay) -> int:
     return o_since + k * dur + (int(rises[i]) if i < rises.size else dur)
 
 
+@dataclass(frozen=True, slots=True)
+class _Running:
+    """A sender's play as the LEDs run it, kept from one window (or slice) to the next.
+
+    ``told``: the play as the world states it (``since_ns``: the frame's arrival); ``play``: the
+    same from its real start (:func:`switch_us`); ``before``: the play it replaced, which runs
+    until then. Later windows continue ``play`` in phase: before 2026-12-25 the next slice
+    took ``told`` for a play that began at the arrival, so a frame that switched in at a
+    rising edge up to 6 periods after it jumped back by that much at the slice's start, an
+    invalid interval that cost the receivers that play (in real time most first plays of
+    frame 2: the world cuts its windows in slices).
+    """
+
+    told: LedPlay
+    play: LedPlay
+    before: LedPlay | None
+
+
+def _running(prev: _Running | None, new: LedPlay) -> _Running:
+    """What runs after ``prev`` when the world states ``new``."""
+    if prev is not None and prev.told == new:
+        return prev
+    before = prev.play if prev is not None else None
+    start = switch_us(before, new)
+    return _Running(new, replace(new, since_ns=start * 1000), before)
+
+
 def compose_schedule(old: LedPlay | None, new: LedPlay | None, lo_us: int, hi_us: int) -> Schedule:
     """The LED schedule over ``[lo_us, hi_us)``: ``old`` until ``new`` starts, then ``new``."""
     if new is None or not new.frame:
@@ -199,7 +226,7 @@ class SimEventCamera:
         self._sim: Simulator | None = None
         self._seed: int | None = None
         self._senders: dict[int, _Sender] = {}
-        self._plays: dict[int, LedPlay] = {}
+        self._plays: dict[int, _Running] = {}
         self._geometry: tuple[object, ...] | None = None
         self._prepared = False  # a simulator made by prepare() for the next window
         #: Counters: windows simulated, simulators built, gaps bridged in the dark.
@@ -264,18 +291,18 @@ class SimEventCamera:
             sim.advance_to(t0 - self.warmup_us)
         lo = sim.t_us
         for n, s in self._senders.items():
-            sched = compose_schedule(self._plays.get(n), state.led(n), lo, t1 + 1)
+            play = state.led(n)
+            if play is None or not play.frame:
+                sched = Schedule.constant(0.0)
+                self._plays.pop(n, None)
+            else:
+                run = self._plays[n] = _running(self._plays.get(n), play)
+                sched = compose_schedule(run.before, run.play, lo, t1 + 1)
             for name in s.names:
                 sim.set_led_schedule(name, sched)
         if t0 > sim.t_us:
             sim.advance_to(t0)  # the warm-up: its events are not part of the window
         events = sim.advance_to(t1) if t1 > t0 else np.empty(0, EVENT_DTYPE)
-        for n in self._senders:
-            play = state.led(n)
-            if play is not None:
-                self._plays[n] = play
-            else:
-                self._plays.pop(n, None)
         self.windows += 1
         return events
 

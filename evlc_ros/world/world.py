@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from evlc_ros.link.linecode import MAX_UNITS, frame_units
 from evlc_ros.loop.step import Phases, StepTiming, robot_number
 from evlc_ros.swing import layout as L  # noqa: N812 - read as the layout's namespace
 from evlc_ros.swing.env import AGENTS, SimpleSwingEnv
@@ -62,6 +63,9 @@ class WorldConfig:
         slice_ms: real time: the windows are simulated in slices at most this long.
         slice_tail_ms: real time: a window's last slice; those before it double in length up
             to ``slice_ms`` (0: all ``slice_ms``), see :meth:`slices`.
+        slice_at_frames: real time: in the exchange window, also end a slice just after each
+            stick's first play of its frame 2 (:func:`frame_cuts`), so that the decoders see
+            it whole at once instead of at the next of :meth:`slices`.
         barrier_timeout_s: lockstep: how long a phase waits for a robot before it goes on
             without it (reported).
         start_ns: sim time of the first step.
@@ -77,6 +81,7 @@ class WorldConfig:
     pulse_us: int = 0
     slice_ms: float = 50.0
     slice_tail_ms: float = 5.0
+    slice_at_frames: bool = True
     barrier_timeout_s: float = 30.0
     start_ns: int = 1_000_000_000
 
@@ -307,6 +312,38 @@ class PlayStarts:
         else:
             since = round(arrived_s * 1e9) + self.mono_to_wall_ns
         return LedPlay(robot, since, period_us, pulse_us, frame)
+
+
+#: Real time: slice ends closer than this after the first one are merged into one slice.
+CUT_GROUP_NS = 1_000_000
+#: Periods after a play's last rising edge before its slice ends: the decoder commits an edge
+#: once its burst window (0.4 p) and the pending half period have passed.
+CUT_MARGIN_PERIODS = 2
+
+
+def first_play_end_ns(since_ns: int, frame: bytes, period_us: int) -> int:
+    """When the first play of a frame that reached its stick at ``since_ns`` has surely ended.
+
+    The LEDs start it at the playing frame's next rising edge (at most ``MAX_UNITS`` periods
+    later, docs/protocol.md), and a play ends with the rising edge after its last symbol; the
+    decoder then needs ``CUT_MARGIN_PERIODS`` more.
+    """
+    units = MAX_UNITS + int(frame_units(frame).sum()) + CUT_MARGIN_PERIODS
+    return since_ns + units * period_us * 1000
+
+
+def frame_cuts(ends_ns: Sequence[int], a_ns: int, b_ns: int) -> int:
+    """Real time: the end of the slice that starts at ``a_ns``, at most ``b_ns``.
+
+    ``ends_ns``: :func:`first_play_end_ns` of the frames 2 playing. The earliest end inside
+    ``(a_ns, b_ns)``, or a later one within ``CUT_GROUP_NS`` of it (one slice instead of two
+    a few hundred microseconds apart: every slice is a message through every robot's camera
+    and decoder), else ``b_ns``.
+    """
+    inside = sorted(e for e in ends_ns if a_ns < e < b_ns)
+    if not inside:
+        return b_ns
+    return max(e for e in inside if e <= inside[0] + CUT_GROUP_NS)
 
 
 def decision_times(

@@ -150,11 +150,60 @@ def test_event_vlc_messages_are_the_last_exchange_frames() -> None:
     assert asm.counters['foreign_frames'] == 1
 
 
+def _started(early: bool = True) -> tuple[StepAssembler, object]:
+    asm = StepAssembler(1, 'event-vlc', early=early)
+    ph = TIMING.first_phases(10**9)
+    asm.on_step(StepInfo(0, 0, ph))
+    return asm, ph
+
+
+def test_the_exchange_ends_early_once_every_robot_identified_has_sent_its_frame_2() -> None:
+    a, b = SwingMessage(20.0, 0b010, 0b001), SwingMessage(40.0, 0b100, 0b001)
+    late = SwingMessage(60.0, 0b001, 0)
+    for early in (True, False):
+        asm, ph = _started(early)
+        asm.on_frames(ph.sense + 10, [Frame(2, 1, -10.0, None), Frame(3, 1, 30.0, None)])
+        asm.on_frames(ph.identify_end, [])
+        # the landmarks come late: what is built must not depend on it
+        asm.on_joint_state(ph.sense, 45.0)
+        assert asm.on_frames(ph.identify_end + 10, [Frame(2, 2, -12.0, a)]) == []
+        # a beacon of robot 3 decoded in the exchange window is not its frame 2
+        assert asm.on_frames(ph.identify_end + 15, [Frame(3, 1, 32.0, None)]) == []
+        assert asm.on_frames(ph.identify_end + 20, [Frame(3, 2, 34.0, b)]) == []
+        assert asm.exchange_done_ns(ph) == (ph.identify_end + 20 if early else None)
+        # a retry play decoded later, then the landmarks
+        asm.on_frames(ph.identify_end + 30, [Frame(2, 2, -14.0, late)])
+        if early:
+            (built,) = asm.on_landmarks(ph.sense, 0b011)
+            sightings = [Sighting(-11.0, 1), Sighting(32.0, 2)]
+            received = [Received(a, sender=1, bearing_deg=-11.0),
+                        Received(b, sender=2, bearing_deg=32.0)]  # fmt: skip
+        else:
+            assert asm.on_landmarks(ph.sense, 0b011) == []
+            (built,) = asm.on_frames(ph.exchange_end, [])
+            sightings = [Sighting(-12.0, 1), Sighting(32.0, 2)]
+            received = [Received(late, sender=1, bearing_deg=-12.0),
+                        Received(b, sender=2, bearing_deg=32.0)]  # fmt: skip
+        want = swing_frame('event-vlc', 0, 45.0, 0b011, sightings, received)
+        np.testing.assert_array_equal(built.frame, want)
+        assert not built.late
+
+
+def test_a_robot_that_identified_nobody_is_done_at_identify_end() -> None:
+    asm, ph = _started()
+    asm.on_joint_state(ph.sense, 45.0)
+    asm.on_landmarks(ph.sense, 0b001)
+    assert asm.on_frames(ph.identify_end - 1, []) == []
+    (built,) = asm.on_frames(ph.identify_end + 5, [Frame(2, 2, 10.0, SwingMessage(0.0, 0, 0))])
+    # the frame of a robot the identify window missed comes after the end: not taken
+    np.testing.assert_array_equal(built.frame, swing_frame('event-vlc', 0, 45.0, 0b001, [], []))
+
+
 def test_frames_with_non_finite_values_are_counted_not_built() -> None:
     # A NaN angle or bearing would fail the observation builder's quantisation (and end the
     # node); it is dropped and counted, and the step is built from the rest.
     for mode in ('event-vlc', 'radio-id'):
-        asm = StepAssembler(1, mode, grace_ns=0)
+        asm = StepAssembler(1, mode, grace_ns=0, early=False)
         ph = TIMING.first_phases(10**9)
         asm.on_step(StepInfo(0, 0, ph))
         asm.on_joint_state(ph.sense, 45.0)
@@ -172,7 +221,7 @@ def test_frames_with_non_finite_values_are_counted_not_built() -> None:
 
 
 def test_waits_for_decoder_progress_then_falls_back_in_real_time() -> None:
-    asm = StepAssembler(2, 'none', grace_ns=5_000_000)
+    asm = StepAssembler(2, 'none', grace_ns=5_000_000, early=False)
     ph = TIMING.first_phases(10**9)
     asm.on_step(StepInfo(0, 0, ph))
     asm.on_joint_state(ph.sense, 100.0)

@@ -98,8 +98,8 @@ class Graph:
             tx.header.stamp = ns_to_time(t)
             self.radio.publish(tx)
         for t, frames in f.frames:
-            if not progress and not frames:
-                continue
+            if not progress and (not frames or t >= f.info.phases.identify_end):
+                continue  # the decoder never gets past the identify window
             arr = DecodedFrameArray(frames=[
                 DecodedFrame(sender=x.sender, seq=x.seq, bearing_deg=x.bearing_deg,
                              has_payload=x.payload is not None,  # beacons in the identify window

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ from evlc_ros.events.types import EVENT_DTYPE
 from evlc_ros.link.decoder import LinkDecoder
 from evlc_ros.link.frame import Frame, pack
 from evlc_ros.link.linecode import LineCode, edge_schedule
+from evlc_ros.link.linecode import frame_units as _units
 from evlc_ros.swing import geometry
 from evlc_ros.swing.layout import SwingMessage
 from evlc_ros.world.eventcam import SimEventCamera, compose_schedule
@@ -154,3 +157,38 @@ def test_a_decoder_without_camera_info_has_the_cameras_intrinsics() -> None:
 
     cam = SimEventCamera(1)
     assert Intrinsics.from_fov(cam.width, cam.height, cam.hfov_deg) == cam.intrinsics
+
+
+def test_a_frame_that_switched_in_plays_on_in_phase_across_slices() -> None:
+    # Real time cuts a window into slices, and frame 2 arrives inside one, between two rising
+    # edges of the beacon: the LEDs start it at the next one. Every later slice must go on
+    # from that start, not from the arrival (which cost most first plays of frame 2).
+    me = Disc(1, 0.0, 0.0, yaw_deg=0.0)
+    other = Disc(2, 0.4, 0.05, yaw_deg=180.0)
+    t0 = 5 * 10**9
+    beacon = LedPlay(2, t0 - 7_000_000, P, P, pack(Frame(2, 1)))
+    frame2 = LedPlay(2, t0 + 4_321_000, P, P, _frame(2, 2))
+    play_us = int(sum(int(u) for u in _units(frame2.frame))) * P
+    end = t0 + 50_000_000
+    cuts = [t0, t0 + 3_000_000, t0 + 9_000_000, t0 + 15_000_000, end]
+
+    def state(a: int, b: int, play: LedPlay) -> WorldState:
+        return WorldState(0, 0, Phase.WINDOW, a, b, 3, (me, other), (), (play,))
+
+    decoded = {}
+    for name, bounds in (('whole', [t0, end]), ('sliced', cuts)):
+        cam = SimEventCamera(1)
+        cam.simulate(state(t0 - 10_000_000, t0, beacon))
+        dec = LinkDecoder(cam.decoder_config(P))
+        got = []
+        for a, b in itertools.pairwise(bounds):
+            # what the world states for a slice: the play as of the slice's end
+            play = frame2 if b > frame2.since_ns else beacon
+            got += dec.feed(cam.simulate(state(a, b, play)), t_end_us=b // 1000)
+        decoded[name] = [f.t_us for f in got if f.seq == 2]
+    # the first play ends at most a SYNC after the arrival plus one play, and is decoded
+    first = frame2.since_ns // 1000 + 6 * P + play_us
+    assert decoded['whole'][0] <= first
+    # every play, the first included, decoded at the same edge (the pixels' noise draws differ)
+    assert len(decoded['sliced']) == len(decoded['whole']) == 3
+    assert np.allclose(decoded['sliced'], decoded['whole'], atol=5)

@@ -8,9 +8,19 @@ import math
 import numpy as np
 import pytest
 
+from evlc_ros.link.frame import Frame, pack
+from evlc_ros.link.linecode import MAX_UNITS, frame_units
 from evlc_ros.loop.step import StepTiming
+from evlc_ros.swing.layout import SwingMessage
 from evlc_ros.world.state import LedPlay, Phase, time_mark_due
-from evlc_ros.world.world import WorldConfig, WorldRun
+from evlc_ros.world.world import (
+    CUT_GROUP_NS,
+    CUT_MARGIN_PERIODS,
+    WorldConfig,
+    WorldRun,
+    first_play_end_ns,
+    frame_cuts,
+)
 
 MS = 1_000_000
 
@@ -29,6 +39,24 @@ def test_slices_cover_the_window_and_shorten_towards_its_end() -> None:
         assert all(s0 <= 2 * s1 for s0, s1 in itertools.pairwise(sizes[1:]))
     assert [b - a for a, b in cfg.slices(0, 54_200_000)] == [19_200_000, 20 * MS, 10 * MS, 5 * MS]
     assert len(cfg.slices(0, 1_970_000_000)) == 42
+
+
+def test_a_slice_ends_after_a_frame_2_play_and_near_ends_share_one() -> None:
+    frame = pack(Frame(2, 7, SwingMessage(90.0, 0b101, 0b001)))
+    since = 3 * MS + 123
+    end = first_play_end_ns(since, frame, 100)
+    # at most a SYNC until the LEDs start it, one play, the decoder's margin
+    units = int(frame_units(frame).sum())
+    assert end - since == (MAX_UNITS + units + CUT_MARGIN_PERIODS) * 100_000
+    assert first_play_end_ns(since, frame, 4000) - since == (end - since) * 40
+    a, b = 0, 20 * MS
+    assert frame_cuts([], a, b) == b
+    assert frame_cuts([end], a, b) == end
+    assert frame_cuts([b + 1, a], a, b) == b  # outside the slice
+    # ends within CUT_GROUP_NS of the first make one slice, the next starts another
+    near, far = end + CUT_GROUP_NS, end + CUT_GROUP_NS + 1
+    assert frame_cuts([far, near, end], a, b) == near
+    assert frame_cuts([far, near, end], near, b) == far
 
 
 def test_slices_of_a_short_window_and_without_a_tail() -> None:
