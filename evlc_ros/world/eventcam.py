@@ -143,7 +143,7 @@ class _Running:
 
     ``told``: the play as the world states it (``since_ns``: the frame's arrival); ``play``: the
     same from its real start (:func:`switch_us`); ``before``: the play it replaced, which runs
-    until then. Later windows continue ``play`` in phase: before 2026-12-25 the next slice
+    until then. Later windows continue ``play`` in phase: until 2026-12-24 the next slice
     took ``told`` for a play that began at the arrival, so a frame that switched in at a
     rising edge up to 6 periods after it jumped back by that much at the slice's start, an
     invalid interval that cost the receivers that play (in real time most first plays of
