@@ -33,7 +33,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.time_source import CLOCK_TOPIC, TimeSource
 
-from evlc_ros.ros.node import drop_event_handlers
+from evlc_ros.ros.node import drop_event_handlers, freeze_startup_heap
 
 
 def node_class(name: str) -> type[Node]:
@@ -110,6 +110,7 @@ def main(args: list[str] | None = None) -> int:
             if opts.qos_events == 'off':
                 drop_event_handlers(node)
             executor.add_node(node)
+        freeze_startup_heap()
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

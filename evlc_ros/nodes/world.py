@@ -681,7 +681,7 @@ def main(args: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    from evlc_ros.ros.node import drop_event_handlers
+    from evlc_ros.ros.node import drop_event_handlers, freeze_startup_heap
 
     rclpy.init(args=args)
     node: WorldNode | None = None
@@ -694,6 +694,7 @@ def main(args: list[str] | None = None) -> int:
         drop_event_handlers(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        freeze_startup_heap()
         while rclpy.ok() and not (node.done.is_set() and node._params.config.exit_when_done):
             executor.spin_once(timeout_sec=0.1)
         code = 1 if node.failed else 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import time
 from collections.abc import Callable
 from typing import Any, cast
@@ -11,6 +12,19 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+
+
+def freeze_startup_heap() -> None:
+    """Keep the objects made at start-up out of the garbage collector's later full passes.
+
+    A node process holds a few hundred thousand objects after its imports (torch, numba, rclpy)
+    and set-up, and Python's first full collection after start walked them all: 123-142 ms in
+    each robot process of a real-time demo, early in the run, a step's worth of pause
+    (2026-12-24). ``gc.freeze`` moves them to a generation no collection visits; what the
+    process makes later is collected as before.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -27,6 +41,7 @@ def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
     node: Node | None = None
     try:
         node = make()
+        freeze_startup_heap()
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -225,3 +225,23 @@ def test_warn_once_logs_a_reason_once_while_it_repeats(rclpy_context: Any) -> No
         assert logged == ['bad a', 'bad b', 'bad a']
     finally:
         node.destroy_node()
+
+
+def test_the_start_up_heap_is_frozen_out_of_full_collections() -> None:
+    import gc
+
+    from evlc_ros.ros.node import freeze_startup_heap
+
+    before = gc.get_freeze_count()
+    try:
+        made = [[i] for i in range(1000)]  # objects of the start-up
+        freeze_startup_heap()
+        assert gc.get_freeze_count() >= before + len(made)
+        # a later object is still collected
+        gc.collect()
+        cycle: list[Any] = []
+        cycle.append(cycle)
+        del cycle
+        assert gc.collect() >= 1
+    finally:
+        gc.unfreeze()
