@@ -69,8 +69,13 @@ _F = TypeVar('_F', bound=Callable[..., Any])
 
 
 def _kernel(inline: Literal['never', 'always'] = 'never') -> Callable[[_F], _F]:
-    """``njit(cache=True)`` without NRT (``_nrt`` is a numba option its stubs do not list)."""
-    return cast(Callable[[_F], _F], njit(cache=True, inline=inline, _nrt=False))  # type: ignore[call-overload]
+    """``njit(cache=True)`` without NRT (``_nrt`` is a numba option its stubs do not list).
+
+    ``nogil``: a robot process's other threads (its simulated camera, in the world) run while
+    the kernel decodes.
+    """
+    jit = njit(cache=True, inline=inline, nogil=True, _nrt=False)  # type: ignore[call-overload]
+    return cast(Callable[[_F], _F], jit)
 
 
 BURST_CELL = 4

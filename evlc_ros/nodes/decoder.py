@@ -127,7 +127,12 @@ class DecoderNode(Node):
         # else the first real packet loads another kernel (~0.3 s of backlog at start).
         data = array.array('B', Evt3Encoder(64, 64).encode(ev))
         Evt3Decoder(64, 64, polarity=1).feed(data)
-        self._make_decoder(self._params.config, 64, 64).feed(ev, t_end_us=int(ev['t'][-1]))
+        dec = self._make_decoder(self._params.config, 64, 64)
+        dec.feed(ev, t_end_us=int(ev['t'][-1]))
+        # An empty (or one-event) batch, a time mark, is a contiguous array: numba compiles
+        # the kernel for it separately. Unwarmed, a fresh checkout compiled it at the run's
+        # first time mark, 5-6 s of every robot process stalled mid-run (2026-12-24).
+        dec.feed(np.zeros(0, EVENT_DTYPE), t_end_us=int(ev['t'][-1]) + 10_000)
 
     # -- parameters -------------------------------------------------------------------------
     def _check(self, cfg: DecoderNodeConfig) -> None:

@@ -21,6 +21,7 @@ diagnostics. A source that fails is reported and the node stays up: set ``from_f
 
 from __future__ import annotations
 
+import queue
 import threading
 import time
 from collections import deque
@@ -296,7 +297,7 @@ class EventPublisherNode(Node):
             kw['background_rate_hz'] = cfg.sim_background_rate_hz
         # Warm up (numba's cached kernels load on the first call, ~1 s): at start, not in the
         # first window, where it would stall the robot's heartbeats to its M5Stick.
-        from evlc_ros.world.state import Phase
+        from evlc_ros.world.state import HeldPackets, Phase
         from evlc_ros.world.world import sample_state
 
         probe = SimEventCamera(cfg.sim_robot, **kw)
@@ -310,15 +311,48 @@ class EventPublisherNode(Node):
         self.create_subscription(WorldStateMsg, cfg.world_topic, self._on_world, 200)
         # The windows of the latest steps: (sense, identify_end, exchange_end), ROS ns.
         self._windows: deque[tuple[int, int, int]] = deque(maxlen=4)
+        # Real time: packets of windows rendered ahead, kept until their window has passed.
+        self._held: HeldPackets[tuple[bytes, int]] = HeldPackets()
+        # The camera renders in a thread of its own (its kernels release the GIL), so that the
+        # robot's other nodes in this process (decoder, integration, policy) run meanwhile: a
+        # robot that sees another from a few cm renders 20 ms of window in 16 ms.
+        self._requests: queue.Queue[Any] = queue.Queue()
+        self._render_stop = threading.Event()
+        self._renderer = threading.Thread(target=self._render_loop, name='sim_camera',
+                                          daemon=True)  # fmt: skip
         self.create_subscription(Step, '/step', self._on_step, 10)
         self._state = 'streaming'
         self._publish_info()
+        self._renderer.start()
 
     def _on_step(self, msg: Step) -> None:
         self._windows.append((time_to_ns(msg.sense), time_to_ns(msg.identify_end),
                               time_to_ns(msg.exchange_end)))  # fmt: skip
 
     def _on_world(self, msg: WorldStateMsg) -> None:
+        if msg.phase in (WorldStateMsg.SENSE, WorldStateMsg.WINDOW):
+            self._requests.put(msg)  # rendered in order by the camera's thread
+
+    def _render_loop(self) -> None:
+        """The simulated camera's thread: render each request, send what has passed."""
+        while not self._render_stop.is_set():
+            due = self._held.next_due_ns
+            wait = 0.1 if due is None else (due - self.get_clock().now().nanoseconds) / 1e9
+            try:
+                msg = self._requests.get(timeout=min(max(wait, 0.0), 0.1))
+            except queue.Empty:
+                msg = None
+            for payload, stamp in self._held.pop_due(self.get_clock().now().nanoseconds):
+                self._publish_packet(payload, stamp)
+            if msg is None:
+                continue
+            try:
+                self._render(msg)
+            except Exception as exc:  # the camera's thread must report, not end
+                self._last_error = f'simulated camera: {exc!r}'
+                self.get_logger().error(self._last_error)
+
+    def _render(self, msg: WorldStateMsg) -> None:
         from evlc_ros.world.state import time_mark_due
 
         if msg.phase == WorldStateMsg.SENSE:
@@ -328,8 +362,6 @@ class EventPublisherNode(Node):
                 self._sim.prepare(world_state_from_msg(msg))
             except Exception as exc:  # the window will build it, or report it
                 self.get_logger().warning(f'simulator not prepared: {exc}')
-            return
-        if msg.phase != WorldStateMsg.WINDOW:
             return
         state = world_state_from_msg(msg)
         try:
@@ -341,14 +373,22 @@ class EventPublisherNode(Node):
         cfg = self._params.config
         slot_us = max(1, round(cfg.event_message_time_threshold * 1e6))
         t0_us = state.t_ns // 1000
+        packets: list[tuple[bytes, int]] = []
         if events.size:
             # One packet per time slot of the window, stamped with its first event's time.
             slots = (events['t'] - t0_us) // slot_us
             cuts = np.flatnonzero(np.diff(slots)) + 1
             for part in np.split(events, cuts):
-                self._publish_packet(self._sim_encoder.encode(part), int(part['t'][0]) * 1000)
-        if time_mark_due(state.end_ns, self._windows):
-            self._publish_packet(b'', state.end_ns)  # the time mark: events up to here are out
+                packets.append((self._sim_encoder.encode(part), int(part['t'][0]) * 1000))
+        if time_mark_due(state.end_ns, tuple(self._windows)):  # a copy: /step is another thread
+            packets.append((b'', state.end_ns))  # the time mark: events up to here are out
+        if self.get_parameter('use_sim_time').value:
+            ready = packets  # lockstep: the world moves the clock after the window
+        else:
+            # Real time: a window asked for ahead goes out once it has passed, as from a camera.
+            ready = self._held.push(state.end_ns, packets, self.get_clock().now().nanoseconds)
+        for payload, stamp in ready:
+            self._publish_packet(payload, stamp)
 
     def _publish_packet(self, payload: bytes, stamp_ns: int) -> None:
         msg = EventPacket()
@@ -419,6 +459,11 @@ class EventPublisherNode(Node):
         self._stop.set()
         if self._worker is not None:
             self._worker.join(timeout=5.0)
+        renderer = getattr(self, '_renderer', None)
+        if renderer is not None:
+            self._render_stop.set()
+            if renderer.is_alive():
+                renderer.join(timeout=5.0)
         super().destroy_node()
 
 

@@ -24,7 +24,7 @@ import json
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -102,6 +102,11 @@ class WorldNodeConfig(StepTimingParams):
         5.0, "real time, turn_phase 'commands': allowance for the MOVE's way to the servo, ms",
         min_value=0.0, max_value=1000.0, read_only=True,
     )  # fmt: skip
+    render_ahead: bool = param(
+        True, 'real time: ask for the identify window once every beacon plays (at the sense '
+        "request), and for the exchange window's rest once every frame 2 plays; the cameras "
+        'deliver the events when they have passed', read_only=True,
+    )  # fmt: skip
     sense_lead_ms: float = param(
         50.0, 'real time: ask for the RGB frame of sense this long before it (the camera renders '
         'ahead and delivers at sense; 0: at sense)', min_value=0.0, max_value=10_000.0,
@@ -171,8 +176,9 @@ class WorldNode(Node):
         self._obs_t: dict[int, int] = {}
         self._cmd_t: dict[int, list[int]] = {n: [] for n in self._robots}
         self._stats = {'steps': 0, 'episodes': 0, 'stalls': 0, 'late_steps': 0,
-                       'sense_ahead': 0, 'sense_at_sense': 0,
-                       'sense_mispredicted': 0}  # fmt: skip
+                       'sense_ahead': 0, 'sense_at_sense': 0, 'sense_mispredicted': 0,
+                       'identify_ahead': 0, 'identify_in_slices': 0,
+                       'exchange_ahead': 0}  # fmt: skip
         self._starts = PlayStarts(self._cfg.lockstep)
         self._step_pub = self.create_publisher(Step, '/step', RELIABLE_10)
         # Deep: real time sends a window in slices; none may be dropped unread.
@@ -459,6 +465,7 @@ class WorldNode(Node):
         if k > 0:
             self._wait('MOVE', lambda n: self.servos[n].moves > moves[n], stub)
         ahead = None if cfg.lockstep else self._sense_ahead(ph, k, moves)
+        identify_ahead = ahead is not None and self._identify_ahead(ph, ahead, before)
         self._set_time(ph.sense)
         if k > 0:
             # The angles at sense (in real time not when this thread woke up after it).
@@ -479,10 +486,13 @@ class WorldNode(Node):
         # What plays now, taken before the window goes out: a fast robot's frame 2 may come
         # back before this thread runs again.
         frames = {n: self._frame(n) for n in self._robots}
-        self._window(ph.sense, ph.identify_end)
+        if identify_ahead:
+            self._set_time(ph.identify_end)
+        else:
+            self._window(ph.sense, ph.identify_end)
         self._arrivals('frame 1', before, ph, record)
         self._wait('frame 2', lambda n: self._frame(n) != frames[n], record)
-        self._window(ph.identify_end, ph.exchange_end, exchange=True)
+        self._window(ph.identify_end, ph.exchange_end, before=frames)
         self._arrivals('frame 2', frames, ph, record)
         record.tx = [self._payload_bits(n) for n in self._robots]
         return record
@@ -553,11 +563,12 @@ class WorldNode(Node):
                 out.append(self._starts.play(n, p.frame, p.period_us, p.pulse_us, p.since, t0_ns))
         return tuple(out)
 
-    def _window(self, t0: int, t1: int, exchange: bool = False) -> None:
+    def _window(self, t0: int, t1: int, before: dict[int, bytes] | None = None) -> None:
         """The events of [t0, t1): one request in lockstep, slices as they pass in real time.
 
-        ``exchange``: the exchange window, whose slices also end after the frames 2
-        (``slice_at_frames``).
+        ``before``: the exchange window, with what each stick played when it began. Its slices
+        also end after the frames 2 (``slice_at_frames``), and once every stick plays its
+        frame 2 the rest is asked for at once (``render_ahead``).
         """
         run = self._run
         if self._cfg.lockstep:
@@ -566,12 +577,23 @@ class WorldNode(Node):
             self._set_time(t1)
             return
         ends = [b for _, b in self._cfg.slices(t0, t1)]
+        exchange = before is not None
         cut = exchange and self._cfg.slice_at_frames
         a = t0
         while a < t1 and not self._stop.is_set():
             b = min(e for e in ends if e > a)
+            if exchange and self._all_new(before):
+                self._stats['exchange_ahead'] += 1
+                for a2, b2 in self._slices_from(a, t1, ends, cut):
+                    state = run.state(Phase.WINDOW, a2, b2, self._plays(a2))
+                    self._state_pub.publish(world_state_to_msg(state))
+                self._set_time(t1)
+                return
             if cut:
-                b = self._sleep_to_cut(a, b)
+                got = self._sleep_to_cut(a, b, before)
+                if got is None:
+                    continue  # every frame 2 is in: the rest at once, above
+                b = got
             else:
                 self._set_time(b)  # sleeps until the slice has passed
             if self._stop.is_set():
@@ -580,22 +602,70 @@ class WorldNode(Node):
                                                                  self._plays(a))))  # fmt: skip
             a = b
 
-    def _sleep_to_cut(self, a: int, b: int) -> int:
+    def _all_new(self, before: dict[int, bytes] | None) -> bool:
+        """Real time, ``render_ahead``: every stick plays a new frame 2 (nothing else comes)."""
+        if before is None or not self._params.config.render_ahead:
+            return False
+        for n, stick in self.sticks.items():
+            p = stick.playing
+            if p is None or p.frame == before[n] or is_beacon(p.frame):
+                return False
+        return True
+
+    def _play_ends(self) -> list[int]:
+        ends = []
+        for stick in self.sticks.values():
+            p = stick.playing
+            if p is not None and not is_beacon(p.frame):
+                since = round(p.since * 1e9) + self._starts.mono_to_wall_ns
+                ends.append(first_play_end_ns(since, p.frame, p.period_us))
+        return ends
+
+    def _slices_from(self, a: int, t1: int, ends: list[int], cut: bool) -> list[tuple[int, int]]:
+        """The rest of a window from ``a``: its slices, cut after the frames 2 if ``cut``."""
+        plays = self._play_ends() if cut else []
+        out = []
+        while a < t1:
+            b = min(e for e in ends if e > a)
+            b = frame_cuts(plays, a, b)
+            out.append((a, b))
+            a = b
+        return out
+
+    def _identify_ahead(self, ph: Phases, sense: WorldState, before: dict[int, bytes]) -> bool:
+        """Real time, ``render_ahead``: ask now for the whole identify window; whether it did.
+
+        Called at the SENSE request, which comes ahead of ``sense`` with the angles the servos
+        will have reached (``sense``): the window then only needs the beacons, which are sent
+        as the step begins. If one has not reached its stick (step 0, a short turn phase), the
+        window goes in slices as it passes. The cameras deliver each slice's events when it
+        has passed (``HeldPackets``), so only the rendering moves: into the turn phase.
+        """
+        if not self._params.config.render_ahead:
+            return False
+        for n, stick in self.sticks.items():
+            p = stick.playing
+            if p is None or p.frame == before[n] or not is_beacon(p.frame):
+                self._stats['identify_in_slices'] += 1
+                return False
+        for a, b in self._cfg.slices(ph.sense, ph.identify_end):
+            st = replace(sense, phase=Phase.WINDOW, t_ns=a, end_ns=b, leds=self._plays(a))
+            self._state_pub.publish(world_state_to_msg(st))
+        self._stats['identify_ahead'] += 1
+        return True
+
+    def _sleep_to_cut(self, a: int, b: int, before: dict[int, bytes] | None) -> int | None:
         """Real time: sleep until the end of the slice from ``a`` (``frame_cuts``); return it.
 
         A frame 2 reaching a stick during the sleep (the stick's ``on_play`` pokes the lock)
-        may move the end earlier.
+        may move the end earlier; None when every stick plays its frame 2 (``_all_new``).
         """
         while True:
             with self._lock:
                 seen = self._changes
-            ends = []
-            for stick in self.sticks.values():
-                p = stick.playing
-                if p is not None and not is_beacon(p.frame):
-                    since = round(p.since * 1e9) + self._starts.mono_to_wall_ns
-                    ends.append(first_play_end_ns(since, p.frame, p.period_us))
-            end = frame_cuts(ends, a, b)
+            if self._all_new(before):
+                return None
+            end = frame_cuts(self._play_ends(), a, b)
             delay = (end - time.time_ns()) / 1e9
             if delay <= 0 or self._stop.is_set():
                 break

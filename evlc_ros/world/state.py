@@ -10,6 +10,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Generic, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -17,6 +18,8 @@ import numpy.typing as npt
 from evlc_ros.loop.step import robot_number
 from evlc_ros.swing import geometry
 from evlc_ros.swing.layout import N_LANDMARKS, N_ROBOTS
+
+T = TypeVar('T')
 
 CM = 0.01
 #: Disc radius of robots and landmarks, metres (the env's 6 cm diameter).
@@ -138,3 +141,37 @@ def time_mark_due(end_ns: int, windows: Iterable[tuple[int, int, int]]) -> bool:
     (lockstep) or a slice of a step not seen is marked.
     """
     return not any(s < end_ns < x and end_ns != i for s, i, x in windows)
+
+
+class HeldPackets(Generic[T]):
+    """Real time: a window's events rendered ahead, each group kept until its window has passed.
+
+    The world may ask for a window's events before the window (``render_ahead``): the
+    simulation's cost then falls in the turn phase, when the machine is idle, not on the
+    robot's clock. A camera cannot deliver an event before it happens, so the event_publisher
+    keeps each request's packets until the request's end, in order: a group due later holds
+    back the groups pushed after it.
+    """
+
+    def __init__(self) -> None:
+        self._groups: list[tuple[int, list[T]]] = []
+
+    def __len__(self) -> int:
+        return len(self._groups)
+
+    def push(self, due_ns: int, items: list[T], now_ns: int) -> list[T]:
+        """Add a request's packets; return what may go out now (in order), the rest is kept."""
+        self._groups.append((due_ns, items))
+        return self.pop_due(now_ns)
+
+    def pop_due(self, now_ns: int) -> list[T]:
+        """The packets of the leading groups due by ``now_ns``, in order."""
+        out: list[T] = []
+        while self._groups and self._groups[0][0] <= now_ns:
+            out.extend(self._groups.pop(0)[1])
+        return out
+
+    @property
+    def next_due_ns(self) -> int | None:
+        """When the first kept group is due (None: nothing kept)."""
+        return self._groups[0][0] if self._groups else None

@@ -12,7 +12,7 @@ from evlc_ros.link.frame import Frame, pack
 from evlc_ros.link.linecode import MAX_UNITS, frame_units
 from evlc_ros.loop.step import StepTiming
 from evlc_ros.swing.layout import SwingMessage
-from evlc_ros.world.state import LedPlay, Phase, time_mark_due
+from evlc_ros.world.state import HeldPackets, LedPlay, Phase, time_mark_due
 from evlc_ros.world.world import (
     CUT_GROUP_NS,
     CUT_MARGIN_PERIODS,
@@ -166,3 +166,15 @@ def test_a_turn_phase_for_a_command_the_turntable_refuses_is_the_full_one() -> N
     assert commanded_turn_ns(timing, [90.0, 40.0], [float('nan'), 40.0], 0) == timing.turn_ns
     assert commanded_turn_ns(timing, [90.0], [float('inf')], 0) == timing.turn_ns
     assert timing.turn_ns_for(float('nan')) == timing.turn_ns
+
+
+def test_packets_rendered_ahead_go_out_in_order_once_their_window_has_passed() -> None:
+    held: HeldPackets[str] = HeldPackets()
+    assert held.push(10, ['a1', 'a2'], now_ns=10) == ['a1', 'a2']  # passed: at once
+    assert held.push(30, ['b'], now_ns=12) == []  # ahead: kept
+    assert held.push(20, ['c'], now_ns=25) == []  # due, but behind b: order holds
+    assert (len(held), held.next_due_ns) == (2, 30)
+    assert held.pop_due(29) == []
+    assert held.pop_due(30) == ['b', 'c']
+    assert held.next_due_ns is None
+    assert held.push(40, [], now_ns=41) == []  # a window without events

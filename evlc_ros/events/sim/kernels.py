@@ -23,7 +23,7 @@ SETUP_CACHE = 12
 # ------------------------------------------------------------------------------ random numbers
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _splitmix64(x: np.uint64) -> tuple[np.uint64, np.uint64]:
     x = x + np.uint64(0x9E3779B97F4A7C15)
     z = x
@@ -32,7 +32,7 @@ def _splitmix64(x: np.uint64) -> tuple[np.uint64, np.uint64]:
     return x, z ^ (z >> np.uint64(31))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def seed_state(seed: int, stream: int) -> npt.NDArray[np.uint64]:
     """xoshiro256+ state for ``(seed, stream)`` (distinct streams are independent)."""
     s = np.empty(4, np.uint64)
@@ -43,12 +43,12 @@ def seed_state(seed: int, stream: int) -> npt.NDArray[np.uint64]:
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rotl(x: np.uint64, k: int) -> np.uint64:
     return (x << np.uint64(k)) | (x >> np.uint64(64 - k))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _next(s: npt.NDArray[np.uint64]) -> np.uint64:
     result = s[0] + s[3]
     t = s[1] << np.uint64(17)
@@ -61,7 +61,7 @@ def _next(s: npt.NDArray[np.uint64]) -> np.uint64:
     return np.uint64(result)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _uniform(s: npt.NDArray[np.uint64]) -> float:
     """Uniform in (0, 1)."""
     return (float(_next(s) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
@@ -70,7 +70,7 @@ def _uniform(s: npt.NDArray[np.uint64]) -> float:
 # ----------------------------------------------------------------------------- pixel stepping
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def normal_table() -> npt.NDArray[np.float64]:
     """Inverse standard normal CDF at ``i / 4096`` for i = 0..4096 (ends are unused)."""
     t = np.zeros(4097, np.float64)
@@ -87,7 +87,7 @@ def normal_table() -> npt.NDArray[np.float64]:
     return t
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _normal(s: npt.NDArray[np.uint64], table: npt.NDArray[np.float64]) -> float:
     """Standard normal: table inversion with interpolation, Box-Muller in the two end bins."""
     r = _next(s)
@@ -100,7 +100,7 @@ def _normal(s: npt.NDArray[np.uint64], table: npt.NDArray[np.float64]) -> float:
     return float(table[idx] + frac * (table[idx + 1] - table[idx]))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _expm(u: float) -> float:
     """``exp(-u)`` for ``u >= 0`` from a table and a quartic: the per-event hot path."""
     if u >= 16.0:
@@ -110,7 +110,7 @@ def _expm(u: float) -> float:
     return float(_EXP_TAB[k] * (1.0 - r * (1.0 - r * (0.5 - r * (1.0 / 6.0 - r * (1.0 / 24.0))))))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _coeffs(h: float, tau1: float, tau2: float) -> tuple[float, float, float]:
     """Exact two-pole response to a constant input over ``h``: ``(a1, a2, c12)``.
 
@@ -123,7 +123,7 @@ def _coeffs(h: float, tau1: float, tau2: float) -> tuple[float, float, float]:
     return a1, a2, tau1 / (tau1 - tau2) * (a1 - a2)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _exact_x2(
     lin: float, e1: float, e2: float, dt: float, inv1: float, inv2: float, k12: float
 ) -> float:
@@ -141,7 +141,7 @@ def _exact_x2(
 
 # error_model='numpy': no zero-division checks in the loop (every division here is guarded or
 # by a positive constant); the same events, simulate() about 8 % faster in the world's windows.
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', nogil=True)
 def simulate_pixels(
     start: int,
     pix: npt.NDArray[np.int64],
@@ -397,7 +397,7 @@ def simulate_pixels(
 # ------------------------------------------------------------------------------ bulk noise
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def build_alias(
     weights: npt.NDArray[np.float64],
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
@@ -439,7 +439,7 @@ def build_alias(
     return prob, alias
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def pack_alias(
     prob: npt.NDArray[np.float64], alias: npt.NDArray[np.int64]
 ) -> npt.NDArray[np.uint32]:
@@ -463,7 +463,7 @@ def pack_alias(
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def exp_table() -> npt.NDArray[np.float64]:
     """``-ln(i / 4096)`` for i = 0..4096 (entry 0 unused): inverse CDF of Exp(1) on a grid."""
     t = np.empty(4097, np.float64)
@@ -473,7 +473,7 @@ def exp_table() -> npt.NDArray[np.float64]:
     return t
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _exp1(r: np.uint64, table: npt.NDArray[np.float64]) -> float:
     """Exp(1) variate from 64 random bits: table inversion with linear interpolation.
 
@@ -489,7 +489,7 @@ def _exp1(r: np.uint64, table: npt.NDArray[np.float64]) -> float:
     return float(table[idx] + frac * (table[idx + 1] - table[idx]))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def noise_events(
     t0: int,
     t1: int,
@@ -588,7 +588,7 @@ def noise_events(
     return out[:pos], True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _write_key(
     out: npt.NDArray[np.uint8], pos: int, key: np.int64, t0: np.int64, width: int
 ) -> int:
@@ -608,7 +608,7 @@ def _write_key(
     return pos + 13
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def event_keys(
     q: npt.NDArray[np.int64],
     t: npt.NDArray[np.float64],
@@ -634,7 +634,7 @@ def event_keys(
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def pack_keys(keys: npt.NDArray[np.int64], t0: int, width: int) -> npt.NDArray[np.uint8]:
     """Pack sorted :func:`event_keys` as 13-byte EVENT_DTYPE records."""
     out = np.empty(keys.size * 13, np.uint8)
@@ -645,7 +645,7 @@ def pack_keys(keys: npt.NDArray[np.int64], t0: int, width: int) -> npt.NDArray[n
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def pixel_weights_1d(
     centers: npt.NDArray[np.float64], sigma: npt.NDArray[np.float64], start: int, n: int
 ) -> npt.NDArray[np.float64]:
