@@ -4,8 +4,8 @@
     .venv/bin/python scripts/bench_realtime.py --scenes full heavy --baseline /tmp/old
 
 Each run is ``evlc-demo --realtime --no-bag`` on a scene (seed, episodes, turn phase); the
-figures come from its step records (``records.jsonl``), steps 1-20 of every episode (step 0
-has no turn): communication success (event-VLC links decoded / in view), observations equal
+figures come from its step records (``records.jsonl``), every step but each episode's step 0
+(it has no turn): communication success (event-VLC links decoded / in view), observations equal
 to the env's, the step's wall time (its start to the last robot's command: the issue's
 "turn -> sense -> transmit -> decode -> decide") and how many steps took over 200 ms.
 Configurations are interleaved repetition by repetition, so a machine that changes speed
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shlex
 import statistics
@@ -59,11 +60,11 @@ def summary(records: list[dict]) -> dict[str, float]:
     decoded = sum(r['links_decoded'] for r in records)
     matches = [m for r in records for m in r['obs_match']]
     return {
-        'comm': 100 * decoded / expected if expected else float('nan'),
+        'comm': 100 * decoded / expected if expected else math.nan,
         'decoded': decoded,
         'expected': expected,
         'wrong': sum(r['links_wrong'] for r in records),
-        'obs_equal': 100 * sum(1 for m in matches if m) / len(matches),
+        'obs_equal': 100 * sum(1 for m in matches if m) / len(matches) if matches else math.nan,
         'median': statistics.median(wall),
         'mean': statistics.fmean(wall),
         'p95': wall[int(0.95 * (len(wall) - 1))],
@@ -103,8 +104,8 @@ def main() -> int:
                     recs = _run(src, [*SCENES[scene], *extra], out)
                     results.setdefault((name, scene), []).extend(recs)
                     bar.update()
-    print(f'\n{opts.reps} runs of each, steps 1-20 of every episode, wall time from the start '
-          'of a step to its last command\n')  # fmt: skip
+    print(f'\n{opts.reps} runs of each, every step but step 0, wall time from the start of a '
+          'step to its last command\n')  # fmt: skip
     print('| code | scene | communication | observations = env | step median / mean / p95 / '
           f'max (ms) | steps over {LIMIT_MS:.0f} ms |')  # fmt: skip
     print('|---|---|---|---|---|---|')

@@ -25,6 +25,11 @@ def _default(value: object) -> str:
     return str(value) if not isinstance(value, str) else (value or "''")
 
 
+def _num(value: float) -> str:
+    # ints exactly (2147483647, not 2.14748e+09); floats short
+    return str(value) if isinstance(value, int) else f'{value:g}'
+
+
 def table(cls: type) -> str:
     """The markdown table."""
     hints = typing.get_type_hints(cls)
@@ -35,11 +40,11 @@ def table(cls: type) -> str:
         notes = []
         lo, hi = meta.get('min'), meta.get('max')
         if lo is not None and hi is not None:
-            notes.append(f'{lo:g} .. {hi:g}')
+            notes.append(f'{_num(lo)} .. {_num(hi)}')
         elif lo is not None:
-            notes.append(f'>= {lo:g}')
+            notes.append(f'>= {_num(lo)}')
         elif hi is not None:
-            notes.append(f'<= {hi:g}')
+            notes.append(f'<= {_num(hi)}')
         if meta.get('choices'):
             notes.append('one of ' + ', '.join(f'`{c}`' for c in meta['choices']))
         if meta.get('read_only'):

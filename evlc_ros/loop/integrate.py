@@ -79,7 +79,8 @@ class Built:
         observation: OBS_SIZE float32 values (newest frame first).
         frame: this step's FRAME_SIZE frame.
         missing: what had not arrived when it was built (empty on time): ``joint_state``,
-            ``landmarks``, ``decoder`` (progress short of exchange_end), ``radio``.
+            ``landmarks``, ``decoder`` (not done with the step: short of its early end or
+            of exchange_end), ``radio``.
         late: built by the real-time fallback (or because the next step began) rather than
             because every input was in.
     """
@@ -219,8 +220,8 @@ class StepAssembler:
                 self.counters['non_finite_frames'] += 1  # no observation can hold it
             else:
                 kept.append(f)
-        if kept:
-            self._arrays.append((stamp_ns, kept))
+        # Empty ones too: the early end counts arrays in their order (_exchange_done).
+        self._arrays.append((stamp_ns, kept))
         if self.progress_ns is None or stamp_ns > self.progress_ns:
             self.progress_ns = stamp_ns
         return self._ready_or_nothing()
@@ -299,30 +300,51 @@ class StepAssembler:
     def exchange_done_ns(self, ph: Phases) -> int | None:
         """Where the decoder's part of the step ends: the last array stamp it takes, or None.
 
-        ``exchange_end`` once the decoder's progress reaches it. Early (``early``): the stamp
-        of the first array of the exchange window by which every sender decoded in the
-        identify window has had a frame with a payload (its frame 2) decoded, or
-        ``identify_end`` when the identify window saw nobody. Nothing else can come: the
-        camera does not move between the windows, and a robot missed in the identify window
-        but decoded in the exchange one is rare (1 of 882 robot-steps in a lockstep and a
-        real-time demo run, 2026-12-24). Later frames (the retry plays) are left out, so the
-        observation depends only on the frames up to that stamp, as lockstep needs.
+        See :meth:`_exchange_done`.
+        """
+        done = self._exchange_done(ph)
+        return None if done is None else done[0]
+
+    def _exchange_done(self, ph: Phases) -> tuple[int, int] | None:
+        """Where the decoder's part of the step ends: (stamp, arrays taken), or None (not yet).
+
+        The arrays come in stamp order on one topic; the step takes the first ``n`` of them.
+        Without ``early``: every array before the first stamped at or after ``exchange_end``.
+        Early: up to the first array of the exchange window by which every sender decoded in
+        the identify window has had a frame with a payload decoded in it (its frame 2: a
+        sequence number it did not show in the identify window, so a stale frame 2 of the
+        step before, still playing behind a late beacon, does not count), or up to the first
+        array past ``identify_end`` when the identify window saw nobody. Nothing else can
+        come: the camera does not move between the windows, and a robot missed in the
+        identify window but decoded in the exchange one is rare (1 of 882 robot-steps in a
+        lockstep and a real-time demo run, 2026-12-24). Later frames (the retry plays) are
+        left out. Counting arrays, not comparing stamps, keeps an array with the deciding
+        one's stamp that comes after it out, however late the build: the observation
+        depends only on the frames, as lockstep needs.
         """
         progress = self.progress_ns
         if progress is None or progress < ph.identify_end:
             return None
-        if not self.early:
-            return ph.exchange_end if progress >= ph.exchange_end else None
-        arrays = sorted(self._arrays, key=lambda a: a[0])
-        seen = {f.sender for t, fs in arrays if ph.sense <= t < ph.identify_end for f in fs}
-        if not seen:
-            return ph.identify_end
-        for t, fs in arrays:
-            if ph.identify_end <= t < ph.exchange_end:
-                seen -= {f.sender for f in fs if f.payload is not None}
-                if not seen:
-                    return t
-        return ph.exchange_end if progress >= ph.exchange_end else None
+        seen: dict[int, set[int]] = {}  # sender -> sequence numbers of the identify window
+        waiting: set[int] | None = None
+        for i, (t, frames) in enumerate(self._arrays):
+            if t < ph.identify_end:
+                if t >= ph.sense:
+                    for f in frames:
+                        seen.setdefault(f.sender, set()).add(f.seq)
+                continue
+            if t >= ph.exchange_end:
+                return ph.exchange_end, i
+            if not self.early:
+                continue
+            if waiting is None:
+                waiting = set(seen)
+            for f in frames:
+                if f.payload is not None and f.seq not in seen.get(f.sender, ()):
+                    waiting.discard(f.sender)
+            if not waiting:
+                return t, i + 1
+        return None
 
     def _prune(self, sense_ns: int) -> None:
         # Keep the newest joint state / landmarks before sense as a fallback value.
@@ -341,10 +363,11 @@ class StepAssembler:
             self.counters[f'missing_{m}'] += 1
         angle = self._at_sense(self._joints, ph.sense)
         bits = self._at_sense(self._landmarks, ph.sense)
-        until = self.exchange_done_ns(ph)
+        done = self._exchange_done(ph)
+        taken = self._arrays if done is None else self._arrays[: done[1]]
         frame = swing_frame(
             self.mode, self.index, 0.0 if angle is None else float(angle),
-            0 if bits is None else int(bits), *self._sightings_and_received(info, until),
+            0 if bits is None else int(bits), *self._sightings_and_received(info, taken),
         )  # fmt: skip
         if info.step == 0 or info.episode != self._last_episode:
             self.history.clear()
@@ -365,15 +388,15 @@ class StepAssembler:
         return before[-1] if before else None
 
     def _sightings_and_received(
-        self, info: StepInfo, until: int | None
+        self, info: StepInfo, arrays: Sequence[tuple[int, list[Frame]]]
     ) -> tuple[list[Sighting], list[Received]]:
-        # until: the last array stamp taken (exchange_done_ns); None (a late build): all.
+        # arrays: those the step takes (_exchange_done; all of them in a late build)
         ph = info.phases
         bearings: dict[int, list[float]] = {}
         exchange: dict[int, SwingMessage] = {}
-        for stamp, frames in sorted(self._arrays, key=lambda a: a[0]):
+        for stamp, frames in arrays:
             window = ph.window_of(stamp)
-            if window is None or (until is not None and stamp > until):
+            if window is None:
                 continue
             for f in frames:
                 bearings.setdefault(f.sender, []).append(float(f.bearing_deg))

@@ -129,9 +129,9 @@ class DecoderNode(Node):
         Evt3Decoder(64, 64, polarity=1).feed(data)
         dec = self._make_decoder(self._params.config, 64, 64)
         dec.feed(ev, t_end_us=int(ev['t'][-1]))
-        # An empty (or one-event) batch, a time mark, is a contiguous array: numba compiles
-        # the kernel for it separately. Unwarmed, a fresh checkout compiled it at the run's
-        # first time mark, 5-6 s of every robot process stalled mid-run (2026-12-24).
+        # A batch of no or one ON event (a packet of OFF events only) is a contiguous array:
+        # numba compiles the kernel for it separately. Unwarmed, a fresh checkout compiled it
+        # at the first such packet, mid-run: 5-6 s of a robot process stalled (2026-12-24).
         dec.feed(np.zeros(0, EVENT_DTYPE), t_end_us=int(ev['t'][-1]) + 10_000)
 
     # -- parameters -------------------------------------------------------------------------

@@ -308,7 +308,6 @@ class EventPublisherNode(Node):
         self._geometry = (self._sim.width, self._sim.height)
         if self._calibration is None:
             self._calibration = self._sim.calibration()
-        self.create_subscription(WorldStateMsg, cfg.world_topic, self._on_world, 200)
         # The windows of the latest steps: (sense, identify_end, exchange_end), ROS ns.
         self._windows: deque[tuple[int, int, int]] = deque(maxlen=4)
         # Real time: packets of windows rendered ahead, kept until their window has passed.
@@ -318,8 +317,10 @@ class EventPublisherNode(Node):
         # robot that sees another from a few cm renders 20 ms of window in 16 ms.
         self._requests: queue.Queue[Any] = queue.Queue()
         self._render_stop = threading.Event()
+        self._render_errors = 0
         self._renderer = threading.Thread(target=self._render_loop, name='sim_camera',
                                           daemon=True)  # fmt: skip
+        self.create_subscription(WorldStateMsg, cfg.world_topic, self._on_world, 200)
         self.create_subscription(Step, '/step', self._on_step, 10)
         self._state = 'streaming'
         self._publish_info()
@@ -334,22 +335,28 @@ class EventPublisherNode(Node):
             self._requests.put(msg)  # rendered in order by the camera's thread
 
     def _render_loop(self) -> None:
-        """The simulated camera's thread: render each request, send what has passed."""
+        """The simulated camera's thread: render each request, send what has passed.
+
+        Kept packets go out between renders: one due while the next request renders waits
+        for it (a slice's render, up to 16 ms in the heaviest scene).
+        """
         while not self._render_stop.is_set():
-            due = self._held.next_due_ns
-            wait = 0.1 if due is None else (due - self.get_clock().now().nanoseconds) / 1e9
             try:
-                msg = self._requests.get(timeout=min(max(wait, 0.0), 0.1))
-            except queue.Empty:
-                msg = None
-            for payload, stamp in self._held.pop_due(self.get_clock().now().nanoseconds):
-                self._publish_packet(payload, stamp)
-            if msg is None:
-                continue
-            try:
-                self._render(msg)
-            except Exception as exc:  # the camera's thread must report, not end
+                due = self._held.next_due_ns
+                wait = 0.1 if due is None else (due - self.get_clock().now().nanoseconds) / 1e9
+                try:
+                    msg = self._requests.get(timeout=min(max(wait, 0.0), 0.1))
+                except queue.Empty:
+                    msg = None
+                for payload, stamp in self._held.pop_due(self.get_clock().now().nanoseconds):
+                    self._publish_packet(payload, stamp)
+                if msg is not None:
+                    self._render(msg)
+            except Exception as exc:  # the camera's thread must report and go on, not end
+                if self._render_stop.is_set() or not self.context.ok():
+                    return  # shutting down: the context went first
                 self._last_error = f'simulated camera: {exc!r}'
+                self._render_errors += 1
                 self.get_logger().error(self._last_error)
 
     def _render(self, msg: WorldStateMsg) -> None:
@@ -368,6 +375,7 @@ class EventPublisherNode(Node):
             events = self._sim.simulate(state)
         except Exception as exc:  # a bad world message must not stop the camera
             self._last_error = f'simulation failed: {exc}'
+            self._render_errors += 1
             self.get_logger().error(self._last_error)
             events = np.zeros(0, EVENT_DTYPE)
         cfg = self._params.config
@@ -448,8 +456,13 @@ class EventPublisherNode(Node):
             'anchor_sensor_us': p.anchor_due_us,
             'last_error': self._last_error,
         }
+        errors = getattr(self, '_render_errors', 0)  # the sim backend's camera thread
+        if errors:
+            values['render_errors'] = errors
         if self._state == 'error':
             return ERROR, self._last_error, values
+        if errors:
+            return WARN, f'simulated camera failed {errors} times: {self._last_error}', values
         if self._state == 'streaming' and p.max_late_s > 0.05:
             return WARN, f'streaming, up to {p.max_late_s * 1e3:.1f} ms behind', values
         return OK, f'{self._state}: {seq} packets', values

@@ -178,7 +178,8 @@ class WorldNode(Node):
         self._stats = {'steps': 0, 'episodes': 0, 'stalls': 0, 'late_steps': 0,
                        'sense_ahead': 0, 'sense_at_sense': 0, 'sense_mispredicted': 0,
                        'identify_ahead': 0, 'identify_in_slices': 0,
-                       'exchange_ahead': 0}  # fmt: skip
+                       'exchange_ahead': 0, 'ahead_outdated': 0}  # fmt: skip
+        self._ahead_plays: dict[int, tuple[bytes, float] | None] = {}
         self._starts = PlayStarts(self._cfg.lockstep)
         self._step_pub = self.create_publisher(Step, '/step', RELIABLE_10)
         # Deep: real time sends a window in slices; none may be dropped unread.
@@ -465,7 +466,11 @@ class WorldNode(Node):
         if k > 0:
             self._wait('MOVE', lambda n: self.servos[n].moves > moves[n], stub)
         ahead = None if cfg.lockstep else self._sense_ahead(ph, k, moves)
-        identify_ahead = ahead is not None and self._identify_ahead(ph, ahead, before)
+        identify_ahead = False
+        if ahead is not None:
+            identify_ahead = self._identify_ahead(ph, ahead, before)
+        elif not cfg.lockstep and self._params.config.render_ahead:
+            self._stats['identify_in_slices'] += 1
         self._set_time(ph.sense)
         if k > 0:
             # The angles at sense (in real time not when this thread woke up after it).
@@ -488,6 +493,7 @@ class WorldNode(Node):
         frames = {n: self._frame(n) for n in self._robots}
         if identify_ahead:
             self._set_time(ph.identify_end)
+            self._check_ahead('identify', self._ahead_plays, ph.identify_end)
         else:
             self._window(ph.sense, ph.identify_end)
         self._arrivals('frame 1', before, ph, record)
@@ -584,10 +590,12 @@ class WorldNode(Node):
             b = min(e for e in ends if e > a)
             if exchange and self._all_new(before):
                 self._stats['exchange_ahead'] += 1
+                used = self._playing()
                 for a2, b2 in self._slices_from(a, t1, ends, cut):
                     state = run.state(Phase.WINDOW, a2, b2, self._plays(a2))
                     self._state_pub.publish(world_state_to_msg(state))
                 self._set_time(t1)
+                self._check_ahead('exchange', used, t1)
                 return
             if cut:
                 got = self._sleep_to_cut(a, b, before)
@@ -648,11 +656,42 @@ class WorldNode(Node):
             if p is None or p.frame == before[n] or not is_beacon(p.frame):
                 self._stats['identify_in_slices'] += 1
                 return False
+        self._ahead_plays = self._playing()
         for a, b in self._cfg.slices(ph.sense, ph.identify_end):
             st = replace(sense, phase=Phase.WINDOW, t_ns=a, end_ns=b, leds=self._plays(a))
             self._state_pub.publish(world_state_to_msg(st))
         self._stats['identify_ahead'] += 1
         return True
+
+    def _playing(self) -> dict[int, tuple[bytes, float] | None]:
+        """What every stick plays now, and since when (its own clock)."""
+        out: dict[int, tuple[bytes, float] | None] = {}
+        for n, stick in self.sticks.items():
+            p = stick.playing
+            out[n] = None if p is None else (p.frame, p.since)
+        return out
+
+    def _check_ahead(
+        self, window: str, used: dict[int, tuple[bytes, float] | None], end_ns: int
+    ) -> None:
+        """A window asked for ahead assumed the sticks' plays would not change; say if one did.
+
+        Only a fault does that: a TX sent again after a lost ACK (the stick restarts the
+        frame), a stick gone dark (its heartbeat timeout). The window's events then show the
+        plays as they were (``ahead_outdated`` on ``/diagnostics``).
+        """
+        now = self._playing()
+        # a play that began at the window's end or later (frame 2 after identify_end, which
+        # this thread may see only when it wakes a few ms late) is not in the window
+        inside = {n: p is None or round(p[1] * 1e9) + self._starts.mono_to_wall_ns < end_ns
+                  for n, p in now.items()}  # fmt: skip
+        changed = [n for n in self._robots if now.get(n) != used.get(n) and inside[n]]
+        if changed:
+            self._stats['ahead_outdated'] += 1
+            self.get_logger().warning(
+                f'the {window} window ending at {end_ns} ns went ahead, but the sticks of '
+                f'robots {changed} changed their play in it; its events show the old one'
+            )
 
     def _sleep_to_cut(self, a: int, b: int, before: dict[int, bytes] | None) -> int | None:
         """Real time: sleep until the end of the slice from ``a`` (``frame_cuts``); return it.

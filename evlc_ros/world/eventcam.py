@@ -313,14 +313,28 @@ class SimEventCamera:
         project's machine; made at the SENSE request, which the world sends ahead in real
         time, it is not in the identify window's decoding. The events are the same either way
         (a lockstep run's records do not change). Returns whether one was made.
+
+        A SENSE at or before what this simulator has already rendered, of the same episode
+        (the world re-sends a mispredicted one after the identify window went ahead), keeps
+        it: a new one would forget the plays under way.
         """
+        sim = self._sim
+        if (
+            sim is not None
+            and state.t_ns // 1000 <= sim.t_us
+            and self._seed == self._seed_of(state.seed)
+        ):
+            return False
         _, made = self._simulator_for(state.seed, state.t_ns // 1000)
         self._prepared = self._prepared or made  # a repeated SENSE keeps the first's
         return made
 
+    def _seed_of(self, world_seed: int) -> int:
+        return int(np.random.SeedSequence([world_seed, self.robot]).generate_state(1)[0])
+
     def _simulator_for(self, world_seed: int, t0_us: int) -> tuple[Simulator, bool]:
         """The simulator of a window from ``t0_us`` and whether it is new (else the current)."""
-        seed = int(np.random.SeedSequence([world_seed, self.robot]).generate_state(1)[0])
+        seed = self._seed_of(world_seed)
         sim = self._sim
         if (
             sim is None

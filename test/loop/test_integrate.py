@@ -194,9 +194,41 @@ def test_a_robot_that_identified_nobody_is_done_at_identify_end() -> None:
     asm.on_joint_state(ph.sense, 45.0)
     asm.on_landmarks(ph.sense, 0b001)
     assert asm.on_frames(ph.identify_end - 1, []) == []
-    (built,) = asm.on_frames(ph.identify_end + 5, [Frame(2, 2, 10.0, SwingMessage(0.0, 0, 0))])
-    # the frame of a robot the identify window missed comes after the end: not taken
+    (built,) = asm.on_frames(ph.identify_end, [])  # the decoder's mark at identify_end
+    assert asm.exchange_done_ns(ph) == ph.identify_end
+    # a robot the identify window missed, decoded later, is not taken
+    assert asm.on_frames(ph.identify_end + 5, [Frame(2, 2, 10.0, SwingMessage(0.0, 0, 0))]) == []
     np.testing.assert_array_equal(built.frame, swing_frame('event-vlc', 0, 45.0, 0b001, [], []))
+
+
+def test_a_stale_frame_2_does_not_end_the_exchange_early() -> None:
+    # Robot 2's beacon came late: its frame 2 of the step before (seq 7) still played in the
+    # identify window and is decoded again in the exchange window; only its new frame counts.
+    old, new = SwingMessage(10.0, 0b001, 0), SwingMessage(20.0, 0b010, 0)
+    asm, ph = _started()
+    asm.on_joint_state(ph.sense, 45.0)
+    asm.on_landmarks(ph.sense, 0b001)
+    asm.on_frames(ph.sense + 10, [Frame(2, 7, 5.0, old)])
+    assert asm.on_frames(ph.identify_end + 10, [Frame(2, 7, 5.0, old)]) == []
+    (built,) = asm.on_frames(ph.identify_end + 20, [Frame(2, 9, 5.0, new)])
+    want = swing_frame('event-vlc', 0, 45.0, 0b001, [Sighting(5.0, 1)],
+                       [Received(new, sender=1, bearing_deg=5.0)])  # fmt: skip
+    np.testing.assert_array_equal(built.frame, want)
+
+
+def test_an_array_with_the_deciding_stamp_that_comes_later_is_not_taken() -> None:
+    # Whenever the build happens (here the landmarks come last), the step takes the arrays up
+    # to the deciding one in their order, not every array with its stamp.
+    a, late = SwingMessage(20.0, 0b010, 0), SwingMessage(70.0, 0b100, 0)
+    asm, ph = _started()
+    asm.on_joint_state(ph.sense, 45.0)
+    asm.on_frames(ph.sense + 10, [Frame(2, 1, 5.0, None)])
+    asm.on_frames(ph.identify_end + 20, [Frame(2, 2, 5.0, a)])
+    asm.on_frames(ph.identify_end + 20, [Frame(2, 2, 6.0, late)])
+    (built,) = asm.on_landmarks(ph.sense, 0b001)
+    want = swing_frame('event-vlc', 0, 45.0, 0b001, [Sighting(5.0, 1)],
+                       [Received(a, sender=1, bearing_deg=5.0)])  # fmt: skip
+    np.testing.assert_array_equal(built.frame, want)
 
 
 def test_frames_with_non_finite_values_are_counted_not_built() -> None:
