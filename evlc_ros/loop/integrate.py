@@ -40,6 +40,8 @@ DEFAULT_GRACE_NS = 20_000_000
 # How many stamped joint states / landmark arrays are kept (the turntable also publishes at its
 # rate between steps; only those at or after the current step's sense are ever used).
 _KEEP = 64
+# Decoder arrays kept at most: a step holds a few tens (a progress mark every 10 ms at most).
+_KEEP_ARRAYS = 4096
 _V = TypeVar('_V', int, float)
 
 
@@ -220,8 +222,10 @@ class StepAssembler:
                 self.counters['non_finite_frames'] += 1  # no observation can hold it
             else:
                 kept.append(f)
-        # Empty ones too: the early end counts arrays in their order (_exchange_done).
+        # Empty ones too: the early end counts arrays in their order (_exchange_done). Bounded
+        # for a camera that streams before the first /step (a step prunes the older ones).
         self._arrays.append((stamp_ns, kept))
+        del self._arrays[:-_KEEP_ARRAYS]
         if self.progress_ns is None or stamp_ns > self.progress_ns:
             self.progress_ns = stamp_ns
         return self._ready_or_nothing()
@@ -313,8 +317,9 @@ class StepAssembler:
         Early: up to the first array of the exchange window by which every sender decoded in
         the identify window has had a frame with a payload decoded in it (its frame 2: a
         sequence number it did not show in the identify window, so a stale frame 2 of the
-        step before, still playing behind a late beacon, does not count), or up to the first
-        array past ``identify_end`` when the identify window saw nobody. Nothing else can
+        step before, still playing behind a late beacon, does not count), or, when the
+        identify window saw nobody, every array before the first at or past
+        ``identify_end``. Nothing else can
         come: the camera does not move between the windows, and a robot missed in the
         identify window but decoded in the exchange one is rare (1 of 882 robot-steps in a
         lockstep and a real-time demo run, 2026-12-24). Later frames (the retry plays) are
@@ -337,6 +342,8 @@ class StepAssembler:
                 return ph.exchange_end, i
             if not self.early:
                 continue
+            if not seen:
+                return ph.identify_end, i  # nobody to wait for: nothing past identify_end
             if waiting is None:
                 waiting = set(seen)
             for f in frames:

@@ -358,6 +358,7 @@ class EventPublisherNode(Node):
                 self._last_error = f'simulated camera: {exc!r}'
                 self._render_errors += 1
                 self.get_logger().error(self._last_error)
+                self._render_stop.wait(0.01)  # a lasting fault must not spin the thread
 
     def _render(self, msg: WorldStateMsg) -> None:
         from evlc_ros.world.state import time_mark_due

@@ -190,15 +190,19 @@ def test_the_exchange_ends_early_once_every_robot_identified_has_sent_its_frame_
 
 
 def test_a_robot_that_identified_nobody_is_done_at_identify_end() -> None:
-    asm, ph = _started()
-    asm.on_joint_state(ph.sense, 45.0)
-    asm.on_landmarks(ph.sense, 0b001)
-    assert asm.on_frames(ph.identify_end - 1, []) == []
-    (built,) = asm.on_frames(ph.identify_end, [])  # the decoder's mark at identify_end
-    assert asm.exchange_done_ns(ph) == ph.identify_end
-    # a robot the identify window missed, decoded later, is not taken
-    assert asm.on_frames(ph.identify_end + 5, [Frame(2, 2, 10.0, SwingMessage(0.0, 0, 0))]) == []
-    np.testing.assert_array_equal(built.frame, swing_frame('event-vlc', 0, 45.0, 0b001, [], []))
+    for mark in (True, False):  # the simulated camera marks identify_end, a real one need not
+        asm, ph = _started()
+        asm.on_joint_state(ph.sense, 45.0)
+        assert asm.on_frames(ph.identify_end - 1, []) == []
+        if mark:
+            asm.on_frames(ph.identify_end, [])
+        # a robot the identify window missed, decoded in the exchange window, is not taken,
+        # however late the build (the landmarks come last)
+        asm.on_frames(ph.identify_end + 5, [Frame(2, 2, 10.0, SwingMessage(0.0, 0, 0))])
+        assert asm.exchange_done_ns(ph) == ph.identify_end
+        (built,) = asm.on_landmarks(ph.sense, 0b001)
+        want = swing_frame('event-vlc', 0, 45.0, 0b001, [], [])
+        np.testing.assert_array_equal(built.frame, want)
 
 
 def test_a_stale_frame_2_does_not_end_the_exchange_early() -> None:
