@@ -319,13 +319,12 @@ class StepAssembler:
         sequence number it did not show in the identify window, so a stale frame 2 of the
         step before, still playing behind a late beacon, does not count), or, when the
         identify window saw nobody, every array before the first at or past
-        ``identify_end``. Nothing else can
-        come: the camera does not move between the windows, and a robot missed in the
-        identify window but decoded in the exchange one is rare (1 of 882 robot-steps in a
-        lockstep and a real-time demo run, 2026-12-24). Later frames (the retry plays) are
-        left out. Counting arrays, not comparing stamps, keeps an array with the deciding
-        one's stamp that comes after it out, however late the build: the observation
-        depends only on the frames, as lockstep needs.
+        ``identify_end``. Nothing else can come: the camera does not move between the
+        windows, and a robot missed in the identify window but decoded in the exchange one
+        is rare (1 of 882 robot-steps in a lockstep and a real-time demo run, 2026-12-24).
+        Later frames (the retry plays) are left out. Counting arrays, not comparing stamps,
+        keeps an array with the deciding one's stamp that comes after it out, however late
+        the build: the observation depends only on the frames, as lockstep needs.
         """
         progress = self.progress_ns
         if progress is None or progress < ph.identify_end:

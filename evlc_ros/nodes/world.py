@@ -36,7 +36,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
-from evlc_ros.hw.m5stick_sim import SimM5Stick
+from evlc_ros.hw.m5stick_sim import Playing, SimM5Stick
 from evlc_ros.hw.servo_sim import SimServo
 from evlc_ros.link.frame import FrameError, is_beacon, unpack
 from evlc_ros.loop.step import Phases, namespace
@@ -179,7 +179,6 @@ class WorldNode(Node):
                        'sense_ahead': 0, 'sense_at_sense': 0, 'sense_mispredicted': 0,
                        'identify_ahead': 0, 'identify_in_slices': 0,
                        'exchange_ahead': 0, 'ahead_outdated': 0}  # fmt: skip
-        self._ahead_plays: dict[int, tuple[bytes, float] | None] = {}
         self._starts = PlayStarts(self._cfg.lockstep)
         self._step_pub = self.create_publisher(Step, '/step', RELIABLE_10)
         # Deep: real time sends a window in slices; none may be dropped unread.
@@ -466,7 +465,7 @@ class WorldNode(Node):
         if k > 0:
             self._wait('MOVE', lambda n: self.servos[n].moves > moves[n], stub)
         ahead = None if cfg.lockstep else self._sense_ahead(ph, k, moves)
-        identify_ahead = False
+        identify_ahead = None  # the plays the identify window went ahead with
         if ahead is not None:
             identify_ahead = self._identify_ahead(ph, ahead, before)
         elif not cfg.lockstep and self._params.config.render_ahead:
@@ -491,9 +490,9 @@ class WorldNode(Node):
         # What plays now, taken before the window goes out: a fast robot's frame 2 may come
         # back before this thread runs again.
         frames = {n: self._frame(n) for n in self._robots}
-        if identify_ahead:
+        if identify_ahead is not None:
             self._set_time(ph.identify_end)
-            self._check_ahead('identify', self._ahead_plays, ph.identify_end)
+            self._check_ahead('identify', identify_ahead, ph.identify_end)
         else:
             self._window(ph.sense, ph.identify_end)
         self._arrivals('frame 1', before, ph, record)
@@ -547,14 +546,21 @@ class WorldNode(Node):
         if self._cfg.lockstep:
             return
         record.phase_ms.setdefault('sense', round((ph.sense - ph.start) / 1e6, 2))
-        beacon = name == 'frame 1'
-        starts = []
+        plays = self._new_plays(before, beacon=name == 'frame 1')
+        if plays is None:
+            return
+        start = max(self._starts.wall_ns(p.since) for p in plays)
+        record.phase_ms[name] = round((start - ph.start) / 1e6, 2)
+
+    def _new_plays(self, before: dict[int, bytes], beacon: bool) -> list[Playing] | None:
+        """What every stick plays, if each plays a new frame of the kind asked (else None)."""
+        plays = []
         for n in self._robots:
             p = self.sticks[n].playing
             if p is None or p.frame == before[n] or is_beacon(p.frame) != beacon:
-                return
-            starts.append(round(p.since * 1e9) + self._starts.mono_to_wall_ns)
-        record.phase_ms[name] = round((max(starts) - ph.start) / 1e6, 2)
+                return None
+            plays.append(p)
+        return plays
 
     def _frame(self, n: int) -> bytes:
         playing = self.sticks[n].playing
@@ -614,18 +620,14 @@ class WorldNode(Node):
         """Real time, ``render_ahead``: every stick plays a new frame 2 (nothing else comes)."""
         if before is None or not self._params.config.render_ahead:
             return False
-        for n, stick in self.sticks.items():
-            p = stick.playing
-            if p is None or p.frame == before[n] or is_beacon(p.frame):
-                return False
-        return True
+        return self._new_plays(before, beacon=False) is not None
 
     def _play_ends(self) -> list[int]:
         ends = []
         for stick in self.sticks.values():
             p = stick.playing
             if p is not None and not is_beacon(p.frame):
-                since = round(p.since * 1e9) + self._starts.mono_to_wall_ns
+                since = self._starts.wall_ns(p.since)
                 ends.append(first_play_end_ns(since, p.frame, p.period_us))
         return ends
 
@@ -640,8 +642,12 @@ class WorldNode(Node):
             a = b
         return out
 
-    def _identify_ahead(self, ph: Phases, sense: WorldState, before: dict[int, bytes]) -> bool:
-        """Real time, ``render_ahead``: ask now for the whole identify window; whether it did.
+    def _identify_ahead(
+        self, ph: Phases, sense: WorldState, before: dict[int, bytes]
+    ) -> dict[int, tuple[bytes, float] | None] | None:
+        """Real time, ``render_ahead``: ask now for the whole identify window.
+
+        Returns the sticks' plays it went ahead with (``_playing``), or None if it did not.
 
         Called at the SENSE request, which comes ahead of ``sense`` with the angles the servos
         will have reached (``sense``): the window then only needs the beacons, which are sent
@@ -650,18 +656,16 @@ class WorldNode(Node):
         has passed (``HeldPackets``), so only the rendering moves: into the turn phase.
         """
         if not self._params.config.render_ahead:
-            return False
-        for n, stick in self.sticks.items():
-            p = stick.playing
-            if p is None or p.frame == before[n] or not is_beacon(p.frame):
-                self._stats['identify_in_slices'] += 1
-                return False
-        self._ahead_plays = self._playing()
+            return None
+        if self._new_plays(before, beacon=True) is None:
+            self._stats['identify_in_slices'] += 1
+            return None
+        used = self._playing()
         for a, b in self._cfg.slices(ph.sense, ph.identify_end):
             st = replace(sense, phase=Phase.WINDOW, t_ns=a, end_ns=b, leds=self._plays(a))
             self._state_pub.publish(world_state_to_msg(st))
         self._stats['identify_ahead'] += 1
-        return True
+        return used
 
     def _playing(self) -> dict[int, tuple[bytes, float] | None]:
         """What every stick plays now, and since when (its own clock)."""
@@ -683,8 +687,7 @@ class WorldNode(Node):
         now = self._playing()
         # a play that began at the window's end or later (frame 2 after identify_end, which
         # this thread may see only when it wakes a few ms late) is not in the window
-        inside = {n: p is None or round(p[1] * 1e9) + self._starts.mono_to_wall_ns < end_ns
-                  for n, p in now.items()}  # fmt: skip
+        inside = {n: p is None or self._starts.wall_ns(p[1]) < end_ns for n, p in now.items()}
         changed = [n for n in self._robots if now.get(n) != used.get(n) and inside[n]]
         if changed:
             self._stats['ahead_outdated'] += 1

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from evlc_ros.link.linecode import MAX_UNITS, frame_units
+from evlc_ros.link.linecode import MAX_UNITS, LineCode, frame_duration_us
 from evlc_ros.loop.step import Phases, StepTiming, robot_number
 from evlc_ros.swing import layout as L  # noqa: N812 - read as the layout's namespace
 from evlc_ros.swing.env import AGENTS, SimpleSwingEnv
@@ -310,8 +310,12 @@ class PlayStarts:
             since = known[1] if known is not None and known[0] == frame else t0_ns
             self._since[robot] = (frame, since)
         else:
-            since = round(arrived_s * 1e9) + self.mono_to_wall_ns
+            since = self.wall_ns(arrived_s)
         return LedPlay(robot, since, period_us, pulse_us, frame)
+
+    def wall_ns(self, arrived_s: float) -> int:
+        """Real time: a stick's monotonic time (seconds) on the wall clock, ns."""
+        return round(arrived_s * 1e9) + self.mono_to_wall_ns
 
 
 #: Real time: slice ends closer than this after the first one are merged into one slice.
@@ -328,8 +332,8 @@ def first_play_end_ns(since_ns: int, frame: bytes, period_us: int) -> int:
     later, docs/protocol.md), and a play ends with the rising edge after its last symbol; the
     decoder then needs ``CUT_MARGIN_PERIODS`` more.
     """
-    units = MAX_UNITS + int(frame_units(frame).sum()) + CUT_MARGIN_PERIODS
-    return since_ns + units * period_us * 1000
+    play_us = frame_duration_us(frame, LineCode(period_us))
+    return since_ns + (play_us + (MAX_UNITS + CUT_MARGIN_PERIODS) * period_us) * 1000
 
 
 def frame_cuts(ends_ns: Sequence[int], a_ns: int, b_ns: int) -> int:
