@@ -30,6 +30,9 @@ class TrainConfig:
             same for all) or 'difference' (the team penalty's difference reward: what the
             team would lose without this robot, i.e. the landmarks only it sees;
             ``SwingConfig.credit``). Evaluation is the same either way (landmarks in sight).
+        redundant_penalty: extra penalty, in a step in which the team misses a landmark, for
+            each robot that keeps none in sight alone (``SwingConfig.redundant_penalty``;
+            0 = the paper's reward). Evaluation is the same either way.
         seed: seeds torch, the exploration/replay stream and the training episodes.
         episodes: training episodes (each 20 steps).
         envs: environments stepped in lock-step (one batched actor call per step).
@@ -41,6 +44,8 @@ class TrainConfig:
         tau: soft target update rate.
         lr_actor: actor learning rate (Adam).
         lr_critic: critic learning rate (Adam, C and f).
+        lr_end: both learning rates' factor at the last episode, reached linearly from the
+            end of the warm-up like the noise (1 = constant rates).
         grad_clip: gradient-norm clip for actor and critic.
         action_reg: weight of the actor's squared pre-tanh output (MADDPG's regulariser).
         f_loss_weight: weight of L_N relative to the TD loss (f and C have disjoint
@@ -64,6 +69,7 @@ class TrainConfig:
     vlc_reward: float = 0.1
     critic: str = 'predictive'
     credit: str = 'team'
+    redundant_penalty: float = 0.0
     seed: int = 0
     episodes: int = 4000
     envs: int = 8
@@ -75,6 +81,7 @@ class TrainConfig:
     tau: float = 0.01
     lr_actor: float = 3e-4
     lr_critic: float = 1e-3
+    lr_end: float = 1.0
     grad_clip: float = 1.0
     action_reg: float = 1e-3
     f_loss_weight: float = 1.0
@@ -114,6 +121,10 @@ class TrainConfig:
         for name in ('actor_layers', 'critic_layers', 'f_layers'):
             if getattr(self, name) < 2:
                 raise ValueError(f'{name} must be >= 2 (input and output layers)')
+        if self.redundant_penalty < 0.0:
+            raise ValueError('redundant_penalty must be >= 0')
+        if not 0.0 < self.lr_end <= 1.0:
+            raise ValueError('lr_end must be in (0, 1]')
         if not 0.0 < self.gamma < 1.0:
             raise ValueError('gamma must be in (0, 1)')
         if self.eval_every % self.envs or self.checkpoint_every % self.envs:

@@ -222,6 +222,13 @@ class Maddpg:
         self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=lr_critic)
         self.gamma, self.tau, self.grad_clip = gamma, tau, grad_clip
         self.action_reg, self.f_loss_weight = action_reg, f_loss_weight
+        self.lr_actor, self.lr_critic = lr_actor, lr_critic
+
+    def scale_lr(self, factor: float) -> None:
+        """Set both optimisers' learning rates to ``factor`` times the configured ones."""
+        for opt, lr in ((self.opt_actor, self.lr_actor), (self.opt_critic, self.lr_critic)):
+            for group in opt.param_groups:
+                group['lr'] = lr * factor
 
     def update(self, b: Batch) -> dict[str, float]:
         """One critic and one actor step; returns the losses."""

@@ -103,7 +103,12 @@ def numpy_policy(actor: torch.nn.Module, mode: Mode | str) -> SwingPolicy:
 
 def env_config(cfg: TrainConfig) -> SwingConfig:
     """The env configuration of a training run."""
-    return SwingConfig(mode=Mode(cfg.mode), vlc_reward=cfg.vlc_reward, credit=cfg.credit)
+    return SwingConfig(
+        mode=Mode(cfg.mode),
+        vlc_reward=cfg.vlc_reward,
+        credit=cfg.credit,
+        redundant_penalty=cfg.redundant_penalty,
+    )
 
 
 def validate(actor: torch.nn.Module, cfg: TrainConfig, episodes: int, seed: int) -> EvalResult:
@@ -245,6 +250,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
         learning = ep_done >= cfg.warmup_episodes
         frac = min(max(ep_done - cfg.warmup_episodes, 0) / learn_eps, 1.0)
         noise = cfg.noise_start + (cfg.noise_end - cfg.noise_start) * frac
+        agent.scale_lr(1.0 + (cfg.lr_end - 1.0) * frac)
         obs_ep = np.zeros((e, STEPS + 1, N_ROBOTS, OBS_SIZE), dtype=np.float32)
         st_ep = np.zeros((e, STEPS + 1, envs[0].state_space.shape[0]), dtype=np.float32)
         act_ep = np.zeros((e, STEPS, N_ROBOTS), dtype=np.float32)

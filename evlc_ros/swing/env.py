@@ -53,6 +53,10 @@ class SwingConfig:
             reward, G - G without robot i = ``landmark_penalty`` x the landmarks only robot i
             sees, which says which robot a landmark's loss or gain is owed to (plus its VLC
             reward in event-VLC).
+        redundant_penalty: a training option (0 = off, the paper's reward): in a step in which
+            the team misses a landmark, each robot that keeps no landmark in sight alone (it
+            sees none, or only landmarks another robot sees too) pays this on top. It says
+            which robots are free to search, where the team penalty tells all three alike.
         max_steps: steps (turns) per episode.
         fov_deg: field of view.
         max_turn_deg: largest turn per step; the action in [-1, 1] is scaled by it.
@@ -63,6 +67,7 @@ class SwingConfig:
     vlc_reward: float = 0.1
     landmark_penalty: float = 1.0
     credit: str = 'team'
+    redundant_penalty: float = 0.0
     max_steps: int = STEPS_PER_EPISODE
     fov_deg: float = FOV_DEG
     max_turn_deg: float = MAX_TURN_DEG
@@ -248,6 +253,9 @@ class SimpleSwingEnv(ParallelEnv):  # type: ignore[misc]  # pettingzoo is untype
         else:
             missed = N_LANDMARKS - int(seen.any(axis=0).sum())
             base = [-cfg.landmark_penalty * missed] * N_ROBOTS
+        if cfg.redundant_penalty and not seen.any(axis=0).all():
+            alone = (seen & (seen.sum(axis=0) == 1)).any(axis=1)
+            base = [b - cfg.redundant_penalty * float(not alone[k]) for k, b in enumerate(base)]
         vlc = cfg.vlc_reward if cfg.mode is Mode.EVENT_VLC else 0.0
         rewards = {a: base[k] + vlc * n_received[k] for k, a in enumerate(AGENTS)}
         done = self.t >= cfg.max_steps

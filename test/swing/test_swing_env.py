@@ -199,6 +199,21 @@ def test_difference_rewards_pay_each_robot_the_landmarks_only_it_sees() -> None:
         SwingConfig(credit='shapley')
 
 
+def test_redundant_penalty_charges_robots_that_keep_nothing_alone_while_one_is_missed() -> None:
+    env, _ = _hand('radio', redundant_penalty=0.3)
+    _, rew, *_ = env.step({})
+    assert env.records[-1].landmarks_in_sight.all()
+    assert [rew[a] for a in AGENTS] == pytest.approx([0.0, 0.0, 0.0])  # nothing missed: no charge
+    _, rew, *_ = env.step({'robot_0': np.array([-1.0])})  # red leaves robot 0's view
+    seen = env.records[-1].seen[:, N_ROBOTS:]
+    assert not seen.any(axis=0).all()
+    alone = (seen & (seen.sum(axis=0) == 1)).any(axis=1)
+    assert alone.any()  # the hand layout has both kinds of robot
+    assert not alone.all()
+    want = [-1.0 - 0.3 * (not alone[k]) for k in range(N_ROBOTS)]
+    assert [rew[a] for a in AGENTS] == pytest.approx(want)
+
+
 def test_config_and_spaces() -> None:
     env = SimpleSwingEnv(config=SwingConfig(mode=Mode.RADIO, max_steps=5))
     assert env.mode is Mode.RADIO
