@@ -95,7 +95,7 @@ def render_episode(mode: Mode, policy_name: str, seed: int, path: Path, grid: fl
     save_gif([f for f in frames if f is not None], path)
 
 
-REFERENCE = ('random', 'sweep', 'sweep-hold', 'oracle')
+REFERENCE = ('random', 'sweep', 'sweep-hold', 'oracle', 'keeper-sweep')
 # Ablation rows (event-VLC): name -> policy file stem under --trained-dir.
 # The full model's row is its own copy: the shipped policies/event-vlc may be trained longer.
 ABLATIONS = {

@@ -33,6 +33,11 @@ class TrainConfig:
         redundant_penalty: extra penalty, in a step in which the team misses a landmark, for
             each robot that keeps none in sight alone (``SwingConfig.redundant_penalty``;
             0 = the paper's reward). Evaluation is the same either way.
+        bc_weight: weight of a behaviour-cloning term in the actor's loss: the squared distance
+            of its turn to the keeper rule's (``swing.policies.keeper_sweep_actions``, a hand
+            rule on the same observation); 0 = off (the paper's MADDPG).
+        bc_fade: fraction of the learning episodes over which bc_weight falls linearly to 0
+            (above 1 it never gets there: 2 ends at half the weight).
         seed: seeds torch, the exploration/replay stream and the training episodes.
         episodes: training episodes (each 20 steps).
         envs: environments stepped in lock-step (one batched actor call per step).
@@ -70,6 +75,8 @@ class TrainConfig:
     critic: str = 'predictive'
     credit: str = 'team'
     redundant_penalty: float = 0.0
+    bc_weight: float = 0.0
+    bc_fade: float = 0.5
     seed: int = 0
     episodes: int = 4000
     envs: int = 8
@@ -123,6 +130,8 @@ class TrainConfig:
                 raise ValueError(f'{name} must be >= 2 (input and output layers)')
         if self.redundant_penalty < 0.0:
             raise ValueError('redundant_penalty must be >= 0')
+        if self.bc_weight < 0.0 or self.bc_fade <= 0.0:
+            raise ValueError('bc_weight must be >= 0 and bc_fade > 0')
         if not 0.0 < self.lr_end <= 1.0:
             raise ValueError('lr_end must be in (0, 1]')
         if not 0.0 < self.gamma < 1.0:

@@ -27,6 +27,7 @@ from torch import nn
 
 from evlc_ros.swing.env import STATE_SIZE
 from evlc_ros.swing.layout import N_LANDMARKS, N_ROBOTS, OBS_SIZE, OWN_LANDMARKS
+from evlc_ros.swing.policies import keeper_sweep_actions
 
 ACTOR_IN = OBS_SIZE + N_ROBOTS
 CRITIC_IN = N_ROBOTS * OBS_SIZE + STATE_SIZE + N_ROBOTS + N_ROBOTS
@@ -150,6 +151,7 @@ class Batch:
     act: torch.Tensor  # (B, 3) buffer actions, ordered
     rew: torch.Tensor  # (B,)
     topo_next: torch.Tensor  # (B, 9) next own landmark bits, ordered
+    teacher: torch.Tensor  # (B,) the keeper rule's action for the critic's robot (BC term)
 
 
 EYE = np.eye(N_ROBOTS, dtype=np.float32)
@@ -184,6 +186,7 @@ def sample(buf: Replay, rng: np.random.Generator, n: int) -> Batch:
         act=torch.from_numpy(act),
         rew=torch.from_numpy(buf.rew[ep, t, i]),
         topo_next=torch.from_numpy(np.ascontiguousarray(topo)),
+        teacher=torch.from_numpy(keeper_sweep_actions(obs[:, 0])),
     )
 
 
@@ -230,8 +233,14 @@ class Maddpg:
             for group in opt.param_groups:
                 group['lr'] = lr * factor
 
-    def update(self, b: Batch) -> dict[str, float]:
-        """One critic and one actor step; returns the losses."""
+    def update(self, b: Batch, bc_weight: float = 0.0) -> dict[str, float]:
+        """One critic and one actor step; returns the losses.
+
+        Args:
+            b: the minibatch.
+            bc_weight: weight of the actor's squared distance to the keeper rule's action
+                (behaviour cloning from a hand rule, as DDPG from demonstrations); 0 = off.
+        """
         n = b.x.shape[0]
         with torch.no_grad():
             a_next = self.actor_targ(b.obs_next_all.reshape(n * N_ROBOTS, ACTOR_IN)).reshape(
@@ -257,6 +266,8 @@ class Maddpg:
         x_wo = b.x[:, : -2 * N_ROBOTS]
         q_pi, _ = self.critic(_with_actions(x_wo, act, b.onehot), detach_f=False)
         loss_a = -q_pi.mean() + self.action_reg * (own**2).mean()
+        if bc_weight:
+            loss_a = loss_a + bc_weight * ((torch.tanh(own[:, 0]) - b.teacher) ** 2).mean()
         self.opt_actor.zero_grad()
         loss_a.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), self.grad_clip)

@@ -251,6 +251,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
         frac = min(max(ep_done - cfg.warmup_episodes, 0) / learn_eps, 1.0)
         noise = cfg.noise_start + (cfg.noise_end - cfg.noise_start) * frac
         agent.scale_lr(1.0 + (cfg.lr_end - 1.0) * frac)
+        bc = cfg.bc_weight * max(0.0, 1.0 - frac / cfg.bc_fade)
         obs_ep = np.zeros((e, STEPS + 1, N_ROBOTS, OBS_SIZE), dtype=np.float32)
         st_ep = np.zeros((e, STEPS + 1, envs[0].state_space.shape[0]), dtype=np.float32)
         act_ep = np.zeros((e, STEPS, N_ROBOTS), dtype=np.float32)
@@ -281,7 +282,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
                 rew_ep[k, t] = [rew[ag] for ag in AGENTS]
             if learning and buf.size > 0:
                 for _ in range(cfg.updates_per_step):
-                    stats = agent.update(sample(buf, rng, cfg.batch))
+                    stats = agent.update(sample(buf, rng, cfg.batch), bc_weight=bc)
                     updates += 1
                     for name, v in stats.items():
                         losses.setdefault(name, []).append(v)

@@ -12,11 +12,22 @@ from collections.abc import Mapping
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+import numpy.typing as npt
 
 from evlc_ros.swing.layout import (
     ANGLE_MAX_DEG,
     ANGLE_MIN_DEG,
+    FRAME_SIZE,
     MAX_TURN_DEG,
+    MESSAGE_SIZE,
+    MESSAGES,
+    MSG_ANGLE,
+    MSG_LANDMARKS,
+    MSG_RECEIVED,
+    N_LANDMARKS,
+    N_OTHERS,
+    OWN_ANGLE,
+    OWN_LANDMARKS,
     FloatArray,
     own_angle_of,
     own_landmarks_of,
@@ -90,4 +101,90 @@ class SweepPolicy:
                 out[agent] = _act(0.0)
             else:
                 out[agent] = _act(self._dir[agent] * self.turn)
+        return out
+
+
+def keeper_holds(obs: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
+    """Whether each robot of a batch of observations (B, OBS_SIZE) holds by the keeper rule.
+
+    A robot holds when the messages it received say every landmark is in sight, or when it
+    *keeps* a landmark: it sees it and no sender with a smaller turntable angle reports it (the
+    angle breaks the tie without IDs; message angles are whole degrees, so the own angle is
+    rounded the same way).
+    """
+    lm = slice(OWN_LANDMARKS, OWN_LANDMARKS + N_LANDMARKS)
+    mine = obs[:, lm] > 0.5
+    me = np.round(obs[:, OWN_ANGLE] * ANGLE_MAX_DEG)
+    team, beaten = mine.copy(), np.zeros_like(mine)
+    for k in range(N_OTHERS):
+        base = MESSAGES + k * MESSAGE_SIZE
+        theirs = obs[:, base + MSG_LANDMARKS : base + MSG_LANDMARKS + N_LANDMARKS] > 0.5
+        theirs &= (obs[:, base + MSG_RECEIVED] > 0.5)[:, None]
+        team |= theirs
+        beaten |= theirs & (np.round(obs[:, base + MSG_ANGLE] * ANGLE_MAX_DEG) < me)[:, None]
+    held: npt.NDArray[np.bool_] = team.all(axis=1) | (mine & ~beaten).any(axis=1)
+    return held
+
+
+def last_turn_direction(obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+    """+1 / -1 per robot of a batch: the sign of its last turn, else towards the farther end.
+
+    At an end stop the direction points away from it.
+    """
+    angle = obs[:, OWN_ANGLE] * ANGLE_MAX_DEG
+    moved = np.where(
+        obs[:, FRAME_SIZE : 2 * FRAME_SIZE].any(axis=1),  # no earlier frame at the start
+        angle - obs[:, FRAME_SIZE + OWN_ANGLE] * ANGLE_MAX_DEG,
+        0.0,
+    )
+    farther = np.where(angle < 0.5 * (ANGLE_MIN_DEG + ANGLE_MAX_DEG), 1.0, -1.0)
+    out = np.where(np.abs(moved) < 1e-3, farther, np.sign(moved))
+    out = np.where(angle >= ANGLE_MAX_DEG - 1e-3, -1.0, out)
+    out = np.where(angle <= ANGLE_MIN_DEG + 1e-3, 1.0, out)
+    return out.astype(np.float32)
+
+
+def keeper_sweep_actions(obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+    """The keeper rule without state, for a batch (B, OBS_SIZE): 0 = hold, else +-1 (full turn).
+
+    Like :class:`KeeperSweepPolicy`, except that a robot resuming its search after a hold
+    heads for the farther end, not the way it last went (it has no memory). The teacher of
+    ``evlc-train --bc-weight``.
+    """
+    return np.where(keeper_holds(obs), 0.0, last_turn_direction(obs)).astype(np.float32)
+
+
+class KeeperSweepPolicy:
+    """Hold what only I keep, search with the rest: a hand rule that uses the messages.
+
+    A robot holds by :func:`keeper_holds` (every landmark known to be in sight, or it keeps
+    one); otherwise it sweeps as :class:`SweepPolicy` does, continuing the direction it went
+    when it last searched (at its first search: the direction of its last turn). Without
+    messages (mode none) this is sweep-hold. A diagnostic of what the messages allow by a
+    simple rule (docs/results.md section 9.6), not a reference row of the env issue.
+    """
+
+    def __init__(self) -> None:
+        self._dir: dict[str, float] = {}
+
+    def reset(self, env: Any) -> None:
+        """Forget the sweep directions."""
+        self._dir = {}
+
+    def __call__(self, obs: Observations) -> Actions:
+        """One action per agent."""
+        out: Actions = {}
+        for agent, o in obs.items():
+            batch = np.asarray(o, dtype=np.float32)[None]
+            if keeper_holds(batch)[0]:
+                out[agent] = _act(0.0)
+                continue
+            angle = own_angle_of(o)
+            if agent not in self._dir:
+                self._dir[agent] = float(last_turn_direction(batch)[0])
+            if angle >= ANGLE_MAX_DEG - 1e-3:
+                self._dir[agent] = -1.0
+            elif angle <= ANGLE_MIN_DEG + 1e-3:
+                self._dir[agent] = 1.0
+            out[agent] = _act(self._dir[agent])
         return out

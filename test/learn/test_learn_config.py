@@ -75,9 +75,13 @@ def test_shipped_configs_load(path: Path) -> None:
         assert cfg.mode == path.stem
 
 
-def test_lr_end_and_redundant_penalty_are_checked() -> None:
+def test_lr_end_redundant_penalty_and_bc_are_checked() -> None:
     with pytest.raises(ValueError, match='lr_end'):
         TrainConfig(lr_end=0.0)
     with pytest.raises(ValueError, match='redundant_penalty'):
         TrainConfig(redundant_penalty=-0.1)
     assert env_config(TrainConfig(redundant_penalty=0.3)).redundant_penalty == 0.3
+    with pytest.raises(ValueError, match='bc_weight'):
+        TrainConfig(bc_weight=-1.0)
+    with pytest.raises(ValueError, match='bc_fade'):
+        TrainConfig(bc_fade=0.0)

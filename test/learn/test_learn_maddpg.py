@@ -16,8 +16,9 @@ from evlc_ros.learn.maddpg import (
     mlp,
     sample,
 )
-from evlc_ros.swing.env import STATE_SIZE
+from evlc_ros.swing.env import AGENTS, STATE_SIZE, SimpleSwingEnv
 from evlc_ros.swing.layout import OBS_SIZE, OWN_LANDMARKS
+from evlc_ros.swing.policies import keeper_sweep_actions
 
 # One thread: the CI box is shared, and torch's thread pool slows small nets down there.
 torch.set_num_threads(1)
@@ -149,3 +150,45 @@ def test_updates_teach_f_the_next_topology() -> None:
     for _ in range(60):
         last = agent.update(sample(buf, rng, 64))['loss_n']
     assert last < 0.5 * first
+
+
+def test_bc_term_pulls_the_actor_to_the_keeper_rule() -> None:
+    """The minibatch carries the rule's action for the critic's robot; bc_weight clones it."""
+    buf = _replay_of_episodes()
+    b = sample(buf, np.random.default_rng(3), 128)
+    own = b.x[:, :OBS_SIZE].numpy()
+    np.testing.assert_array_equal(b.teacher.numpy(), keeper_sweep_actions(own))
+    assert set(np.unique(b.teacher.numpy())) == {-1.0, 0.0, 1.0}
+
+    def gap(bc_weight: float) -> float:
+        torch.manual_seed(0)
+        agent = Maddpg(
+            hidden=32, actor_layers=2, critic_layers=2, f_layers=2, predictive=True,
+            lr_actor=3e-3, lr_critic=1e-3, gamma=0.9, tau=0.01, grad_clip=10.0,
+            action_reg=1e-3, f_loss_weight=1.0,
+        )  # fmt: skip
+        for _ in range(150):
+            agent.update(b, bc_weight=bc_weight)
+        with torch.no_grad():
+            act = agent.actor(b.obs_all[:, 0]).squeeze(-1)
+        return float(((act - b.teacher) ** 2).mean())
+
+    assert gap(5.0) < 0.5 * gap(0.0)
+
+
+def _replay_of_episodes() -> Replay:
+    """Real env episodes (radio-id, random turns): observations the rule can read."""
+    rng = np.random.default_rng(2)
+    buf = Replay(4)
+    env = SimpleSwingEnv('radio-id')
+    for ep in range(4):
+        obs, _ = env.reset(seed=ep)
+        o = np.zeros((21, 3, OBS_SIZE), np.float32)
+        st = np.zeros((21, STATE_SIZE), np.float32)
+        o[0], st[0] = [obs[a] for a in AGENTS], env.state()
+        act = rng.uniform(-1, 1, (20, 3)).astype(np.float32)
+        for t in range(20):
+            obs, *_ = env.step({a: act[t, k : k + 1] for k, a in enumerate(AGENTS)})
+            o[t + 1], st[t + 1] = [obs[a] for a in AGENTS], env.state()
+        buf.add(o, st, act, np.zeros((20, 3), np.float32))
+    return buf

@@ -12,9 +12,14 @@ from PIL import Image
 from evlc_ros.swing import geometry as geo
 from evlc_ros.swing.env import SimpleSwingEnv, SwingConfig
 from evlc_ros.swing.harness import benchmark, evaluate, format_table, plot_results, run_episode
-from evlc_ros.swing.layout import Mode
+from evlc_ros.swing.layout import Mode, quantize_angle
 from evlc_ros.swing.oracle import OraclePolicy, plan_episode
-from evlc_ros.swing.policies import RandomPolicy, SweepPolicy
+from evlc_ros.swing.policies import (
+    KeeperSweepPolicy,
+    RandomPolicy,
+    SweepPolicy,
+    keeper_sweep_actions,
+)
 from evlc_ros.swing.render import save_gif, save_png
 
 
@@ -253,3 +258,52 @@ def test_misses_script_counts_add_up(tmp_path: Path) -> None:
     assert 0 < r['late_miss_steps'] <= late + 1e-6  # a step may miss several landmarks
     assert sum(hist) == r['episodes_with_late_miss']
     assert sum(r['late_steps_by_robots_turning']) == r['late_miss_steps']
+
+
+@pytest.mark.parametrize('mode', ['radio-id', 'radio'])
+def test_keeper_sweep_holds_exactly_the_keepers(mode: str) -> None:
+    """With every message received, a robot holds iff all three are in sight or it keeps one."""
+    holds = searches = 0
+    for seed in range(30):
+        env = SimpleSwingEnv(mode)
+        obs, _ = env.reset(seed=seed)
+        pol = KeeperSweepPolicy()
+        pol.reset(env)
+        for _ in range(4):
+            acts = pol(obs)
+            seen = env.records[-1].seen[:, 3:]
+            deg = [quantize_angle(a) for a in env.angles]
+            for k, agent in enumerate(env.possible_agents):
+                keeps = any(
+                    seen[k, m] and not any(seen[j, m] and deg[j] < deg[k] for j in range(3))
+                    for m in range(3)
+                )
+                hold = bool(seen.any(axis=0).all()) or keeps
+                assert (acts[agent][0] == 0.0) == hold, (seed, k)
+                holds += hold
+                searches += not hold
+            # The stateless batch form (the BC teacher) holds alike and turns fully otherwise.
+            batch = keeper_sweep_actions(np.stack([obs[a] for a in env.possible_agents]))
+            assert [b == 0.0 for b in batch] == [acts[a][0] == 0.0 for a in env.possible_agents]
+            assert set(np.abs(batch[batch != 0.0])) <= {1.0}
+            obs, *_ = env.step(acts)
+    assert holds > 0
+    assert searches > 0
+
+
+def test_keeper_sweep_keeps_its_direction_to_the_end_stop() -> None:
+    env = SimpleSwingEnv('none')  # no messages: hold only on a landmark, else sweep
+    obs, _ = env.reset(seed=0, options={'angles': [0.0, 180.0, 90.0]})
+    pol = KeeperSweepPolicy()
+    pol.reset(env)
+    for _ in range(12):
+        before = env.angles.copy()
+        acts = pol(obs)
+        for k, agent in enumerate(env.possible_agents):
+            a = acts[agent][0]
+            assert a in (-1.0, 0.0, 1.0)
+            if before[k] <= 0.0:
+                assert a >= 0.0
+            if before[k] >= 180.0:
+                assert a <= 0.0
+        obs, *_ = env.step(acts)
