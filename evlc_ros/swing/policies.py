@@ -122,8 +122,7 @@ def keeper_holds(obs: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
         theirs &= (obs[:, base + MSG_RECEIVED] > 0.5)[:, None]
         team |= theirs
         beaten |= theirs & (np.round(obs[:, base + MSG_ANGLE] * ANGLE_MAX_DEG) < me)[:, None]
-    held: npt.NDArray[np.bool_] = team.all(axis=1) | (mine & ~beaten).any(axis=1)
-    return held
+    return np.asarray(team.all(axis=1) | (mine & ~beaten).any(axis=1), dtype=np.bool_)
 
 
 def last_turn_direction(obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:

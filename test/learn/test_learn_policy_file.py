@@ -244,6 +244,8 @@ def test_shipped_policies_load_and_play(mode: str) -> None:
     ev = pol.metadata['evaluation']
     assert ev['episodes'] == 10_000
     assert ev['rate_mean'] > 0.95
-    assert pol.metadata['training']['command'].startswith('evlc-train --config')
+    command = pol.metadata['training']['command'].split()
+    assert command[0] == 'evlc-train'
+    assert command[command.index('--config') + 1] == f'config/train/{mode}.yaml'
     # A few test episodes replay the recorded evaluation's level (same seeds).
     assert evaluate(pol, mode, episodes=20).rate_mean > 0.9
