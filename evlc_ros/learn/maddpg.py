@@ -151,7 +151,12 @@ class Batch:
     act: torch.Tensor  # (B, 3) buffer actions, ordered
     rew: torch.Tensor  # (B,)
     topo_next: torch.Tensor  # (B, 9) next own landmark bits, ordered
-    teacher: torch.Tensor  # (B,) the keeper rule's action for the critic's robot (BC term)
+
+    @property
+    def teacher(self) -> torch.Tensor:
+        """(B,) the keeper rule's action for the critic's robot (the BC term; only then)."""
+        own = self.obs_all[:, 0, :OBS_SIZE].numpy()
+        return torch.from_numpy(keeper_sweep_actions(own))
 
 
 EYE = np.eye(N_ROBOTS, dtype=np.float32)
@@ -186,7 +191,6 @@ def sample(buf: Replay, rng: np.random.Generator, n: int) -> Batch:
         act=torch.from_numpy(act),
         rew=torch.from_numpy(buf.rew[ep, t, i]),
         topo_next=torch.from_numpy(np.ascontiguousarray(topo)),
-        teacher=torch.from_numpy(keeper_sweep_actions(obs[:, 0])),
     )
 
 

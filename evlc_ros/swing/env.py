@@ -247,14 +247,14 @@ class SimpleSwingEnv(ParallelEnv):  # type: ignore[misc]  # pettingzoo is untype
         self.t += 1
         obs, n_received = self._sense_and_exchange()
         seen = self.records[-1].seen[:, N_ROBOTS:]  # (robots, landmarks)
+        only = seen & (seen.sum(axis=0) == 1)  # landmarks one robot alone keeps in sight
         if cfg.credit == 'difference':
-            only = seen & (seen.sum(axis=0) == 1)
             base = [cfg.landmark_penalty * float(only[k].sum()) for k in range(N_ROBOTS)]
         else:
             missed = N_LANDMARKS - int(seen.any(axis=0).sum())
             base = [-cfg.landmark_penalty * missed] * N_ROBOTS
         if cfg.redundant_penalty and not seen.any(axis=0).all():
-            alone = (seen & (seen.sum(axis=0) == 1)).any(axis=1)
+            alone = only.any(axis=1)
             base = [b - cfg.redundant_penalty * float(not alone[k]) for k, b in enumerate(base)]
         vlc = cfg.vlc_reward if cfg.mode is Mode.EVENT_VLC else 0.0
         rewards = {a: base[k] + vlc * n_received[k] for k, a in enumerate(AGENTS)}

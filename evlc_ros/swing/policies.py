@@ -90,18 +90,32 @@ class SweepPolicy:
         out: Actions = {}
         for agent, o in obs.items():
             angle = own_angle_of(o)
-            if agent not in self._dir:
-                # Start towards the farther end so the first sweep covers the most travel.
-                self._dir[agent] = 1.0 if angle < 0.5 * (ANGLE_MIN_DEG + ANGLE_MAX_DEG) else -1.0
-            if angle >= ANGLE_MAX_DEG - 1e-3:
-                self._dir[agent] = -1.0
-            elif angle <= ANGLE_MIN_DEG + 1e-3:
-                self._dir[agent] = 1.0
+            # Start towards the farther end so the first sweep covers the most travel.
+            start = 1.0 if angle < 0.5 * (ANGLE_MIN_DEG + ANGLE_MAX_DEG) else -1.0
+            direction = _sweep_direction(self._dir, agent, angle, start)
             if self.hold and own_landmarks_of(o) & ~received_landmarks_of(o):
                 out[agent] = _act(0.0)
             else:
-                out[agent] = _act(self._dir[agent] * self.turn)
+                out[agent] = _act(direction * self.turn)
         return out
+
+
+def _sweep_direction(dirs: dict[str, float], agent: str, angle: float, start: float) -> float:
+    """A sweeping robot's direction: ``start`` the first time, reversed at an end stop.
+
+    Args:
+        dirs: the policy's directions per agent (updated).
+        agent: the robot.
+        angle: its turntable angle now, degrees.
+        start: its direction if it has none yet.
+    """
+    direction = dirs.get(agent, start)
+    if angle >= ANGLE_MAX_DEG - 1e-3:
+        direction = -1.0
+    elif angle <= ANGLE_MIN_DEG + 1e-3:
+        direction = 1.0
+    dirs[agent] = direction
+    return direction
 
 
 def keeper_holds(obs: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
@@ -172,18 +186,14 @@ class KeeperSweepPolicy:
 
     def __call__(self, obs: Observations) -> Actions:
         """One action per agent."""
+        agents = list(obs)
+        batch = np.stack([np.asarray(obs[a], dtype=np.float32) for a in agents])
+        holds, last = keeper_holds(batch), last_turn_direction(batch)
         out: Actions = {}
-        for agent, o in obs.items():
-            batch = np.asarray(o, dtype=np.float32)[None]
-            if keeper_holds(batch)[0]:
+        for k, agent in enumerate(agents):
+            if holds[k]:
                 out[agent] = _act(0.0)
-                continue
-            angle = own_angle_of(o)
-            if agent not in self._dir:
-                self._dir[agent] = float(last_turn_direction(batch)[0])
-            if angle >= ANGLE_MAX_DEG - 1e-3:
-                self._dir[agent] = -1.0
-            elif angle <= ANGLE_MIN_DEG + 1e-3:
-                self._dir[agent] = 1.0
-            out[agent] = _act(self._dir[agent])
+            else:
+                angle = own_angle_of(obs[agent])
+                out[agent] = _act(_sweep_direction(self._dir, agent, angle, float(last[k])))
         return out
