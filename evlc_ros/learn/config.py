@@ -38,6 +38,10 @@ class TrainConfig:
             rule on the same observation); 0 = off (the paper's MADDPG).
         bc_fade: fraction of the learning episodes over which bc_weight falls linearly to 0
             (above 1 it never gets there: 2 ends at half the weight).
+        actor_average: decay per update of a running average of the actor's weights
+            (exponential, horizon about 1 / (1 - decay) updates) that validation scores and
+            the policy file keeps instead of the online actor; 0 = off (the paper's: the
+            online actor).
         seed: seeds torch, the exploration/replay stream and the training episodes.
         episodes: training episodes (each 20 steps).
         envs: environments stepped in lock-step (one batched actor call per step).
@@ -77,6 +81,7 @@ class TrainConfig:
     redundant_penalty: float = 0.0
     bc_weight: float = 0.0
     bc_fade: float = 0.5
+    actor_average: float = 0.0
     seed: int = 0
     episodes: int = 4000
     envs: int = 8
@@ -132,6 +137,8 @@ class TrainConfig:
             raise ValueError('redundant_penalty must be >= 0')
         if self.bc_weight < 0.0 or self.bc_fade <= 0.0:
             raise ValueError('bc_weight must be >= 0 and bc_fade > 0')
+        if not 0.0 <= self.actor_average < 1.0:
+            raise ValueError('actor_average must be in [0, 1)')
         if not 0.0 < self.lr_end <= 1.0:
             raise ValueError('lr_end must be in (0, 1]')
         if not 0.0 < self.gamma < 1.0:

@@ -216,6 +216,7 @@ class Maddpg:
         grad_clip: float,
         action_reg: float,
         f_loss_weight: float,
+        actor_average: float = 0.0,
     ) -> None:
         self.actor = Actor(hidden, actor_layers)
         self.critic = Critic(hidden, critic_layers, f_layers, predictive)
@@ -223,8 +224,15 @@ class Maddpg:
         self.critic_targ = Critic(hidden, critic_layers, f_layers, predictive)
         self.actor_targ.load_state_dict(self.actor.state_dict())
         self.critic_targ.load_state_dict(self.critic.state_dict())
-        for p in [*self.actor_targ.parameters(), *self.critic_targ.parameters()]:
-            p.requires_grad_(False)
+        # The averaged actor only follows the online one; it never acts in training.
+        self.actor_average = actor_average
+        self.actor_avg: Actor | None = None
+        if actor_average:
+            self.actor_avg = Actor(hidden, actor_layers)
+            self.actor_avg.load_state_dict(self.actor.state_dict())
+        for net in (self.actor_targ, self.critic_targ, self.actor_avg):
+            for p in net.parameters() if net is not None else ():
+                p.requires_grad_(False)
         self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=lr_actor)
         self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=lr_critic)
         self.gamma, self.tau, self.grad_clip = gamma, tau, grad_clip
@@ -284,11 +292,22 @@ class Maddpg:
             'q_mean': q.mean().item(),
         }
 
+    @property
+    def eval_actor(self) -> Actor:
+        """The actor that validation scores and the policy file keeps: the average if on."""
+        return self.actor_avg if self.actor_avg is not None else self.actor
+
     def _soft_update(self) -> None:
+        pairs = [
+            (self.actor, self.actor_targ, self.tau),
+            (self.critic, self.critic_targ, self.tau),
+        ]
+        if self.actor_avg is not None:
+            pairs.append((self.actor, self.actor_avg, 1.0 - self.actor_average))
         with torch.no_grad():
-            for net, targ in ((self.actor, self.actor_targ), (self.critic, self.critic_targ)):
+            for net, targ, rate in pairs:
                 for p, pt in zip(net.parameters(), targ.parameters(), strict=True):
-                    pt.lerp_(p, self.tau)
+                    pt.lerp_(p, rate)
 
     def state_dict(self) -> dict[str, object]:
         """Everything needed to resume."""
@@ -299,6 +318,7 @@ class Maddpg:
             'critic_targ': self.critic_targ.state_dict(),
             'opt_actor': self.opt_actor.state_dict(),
             'opt_critic': self.opt_critic.state_dict(),
+            **({'actor_avg': self.actor_avg.state_dict()} if self.actor_avg is not None else {}),
         }
 
     def load_state_dict(self, sd: dict[str, object]) -> None:
@@ -309,3 +329,7 @@ class Maddpg:
         self.critic_targ.load_state_dict(sd['critic_targ'])  # type: ignore[arg-type]
         self.opt_actor.load_state_dict(sd['opt_actor'])  # type: ignore[arg-type]
         self.opt_critic.load_state_dict(sd['opt_critic'])  # type: ignore[arg-type]
+        if self.actor_avg is not None:
+            # A run resumed with the average newly on starts it from the online actor.
+            avg = sd.get('actor_avg', sd['actor'])
+            self.actor_avg.load_state_dict(avg)  # type: ignore[arg-type]

@@ -2,8 +2,9 @@
 
 A policy is two files side by side:
 
-    <name>.safetensors   the actor's weights (float32 tensors ``l{k}.weight`` / ``l{k}.bias``),
-                         loaded without executing code
+    <name>.safetensors   the actor's weights (float32 tensors ``l{k}.weight`` / ``l{k}.bias``;
+                         an ensemble of M actors: ``m{j}.l{k}.*``), loaded without executing
+                         code
     <name>.json          metadata: format, layout version, mode, network shapes, training seed
                          and command, evaluation result, SHA-256 of the weights file
 
@@ -11,6 +12,10 @@ A policy is two files side by side:
 mismatch, so a robot keeps its current policy instead of running a wrong one. The loaded policy
 runs in numpy (no torch on the robot): ``policy.act(obs, robot_id)`` or
 ``policy.robot(k).act(obs)`` for one robot, ``policy(obs_dict)`` as a harness policy.
+
+Format version 1 holds one actor. Version 2 adds ``network.members``: M actors of the same
+shapes whose turns are averaged (an ensemble of training runs, written by
+``evlc_ros.learn.publish RUN RUN ... DEST``); a version-1 reader refuses it by its version.
 """
 
 from __future__ import annotations
@@ -29,10 +34,13 @@ import numpy.typing as npt
 from evlc_ros.swing.layout import LAYOUT_VERSION, N_ROBOTS, OBS_SIZE, FloatArray, Mode
 
 FORMAT = 'evlc-swing-policy'
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions :func:`load_policy` reads; one actor is still written as version 1.
+READ_VERSIONS = (1, 2)
 ACTOR_IN = OBS_SIZE + N_ROBOTS
 AGENTS = tuple(f'robot_{k}' for k in range(N_ROBOTS))
 F32 = npt.NDArray[np.float32]
+Layers = Sequence[tuple[F32, F32]]
 
 
 class PolicyError(ValueError):
@@ -56,13 +64,13 @@ def paths_of(path: str | Path) -> tuple[Path, Path]:
 
 def save_policy(
     path: str | Path,
-    layers: Sequence[tuple[F32, F32]],
+    layers: Layers,
     *,
     mode: Mode | str,
     training: Mapping[str, Any],
     evaluation: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Write a policy (weights + metadata); returns the metadata path.
+    """Write a policy of one actor (weights + metadata, format v1); returns the metadata path.
 
     Args:
         path: stem or either file name.
@@ -71,30 +79,62 @@ def save_policy(
         training: seed, command, config, ... (recorded as given).
         evaluation: evaluation result (e.g. ``EvalResult.summary()`` plus its seeds).
     """
+    return save_ensemble(path, [layers], mode=mode, training=training, evaluation=evaluation)
+
+
+def save_ensemble(
+    path: str | Path,
+    members: Sequence[Layers],
+    *,
+    mode: Mode | str,
+    training: Mapping[str, Any],
+    evaluation: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write a policy whose turn is the mean of ``members``' turns (format v2 if more than one).
+
+    Args:
+        path: stem or either file name.
+        members: the actors' layers, as :func:`save_policy` takes them, all of the same shapes.
+        mode: the communication mode they were trained for.
+        training: how they were made (recorded as given; an ensemble's holds its members').
+        evaluation: evaluation result of the ensemble.
+
+    Raises:
+        ValueError: no members, or members of different shapes.
+    """
     from safetensors.numpy import save_file
 
+    if not members:
+        raise ValueError('a policy needs at least one actor')
+    shapes = [[int(w.shape[0]), int(w.shape[1])] for w, _ in members[0]]
+    if any([[int(w.shape[0]), int(w.shape[1])] for w, _ in m] != shapes for m in members):
+        raise ValueError('the members of an ensemble must have the same layer shapes')
     weights, meta_path = paths_of(path)
     weights.parent.mkdir(parents=True, exist_ok=True)
     tensors: dict[str, F32] = {}
-    shapes = []
-    for k, (w, b) in enumerate(layers):
-        tensors[f'l{k}.weight'] = np.ascontiguousarray(w, dtype=np.float32)
-        tensors[f'l{k}.bias'] = np.ascontiguousarray(b, dtype=np.float32)
-        shapes.append([int(w.shape[0]), int(w.shape[1])])
+    for j, member in enumerate(members):
+        prefix = _prefix(j, len(members))
+        for k, (w, b) in enumerate(member):
+            tensors[f'{prefix}l{k}.weight'] = np.ascontiguousarray(w, dtype=np.float32)
+            tensors[f'{prefix}l{k}.bias'] = np.ascontiguousarray(b, dtype=np.float32)
     save_file(tensors, str(weights))
     weights.chmod(0o644)  # safetensors writes 0600; the file is shipped and shared
+    network: dict[str, Any] = {
+        'input': 'observation (OBS_SIZE) + one-hot robot id (N_ROBOTS)',
+        'input_size': ACTOR_IN,
+        'layers': shapes,
+        'activation': 'relu',
+        'output': 'tanh: turn as a fraction of 30 degrees',
+    }
+    if len(members) > 1:
+        network['members'] = len(members)
+        network['output'] += "; the policy's turn is the mean of the members' turns"
     meta = {
         'format': FORMAT,
-        'format_version': FORMAT_VERSION,
+        'format_version': 1 if len(members) == 1 else FORMAT_VERSION,
         'layout_version': LAYOUT_VERSION,
         'mode': Mode(mode).value,
-        'network': {
-            'input': 'observation (OBS_SIZE) + one-hot robot id (N_ROBOTS)',
-            'input_size': ACTOR_IN,
-            'layers': shapes,
-            'activation': 'relu',
-            'output': 'tanh: turn as a fraction of 30 degrees',
-        },
+        'network': network,
         'training': dict(training),
         'evaluation': dict(evaluation or {}),
         'weights_file': weights.name,
@@ -102,6 +142,11 @@ def save_policy(
     }
     meta_path.write_text(json.dumps(meta, indent=2) + '\n')
     return meta_path
+
+
+def _prefix(member: int, members: int) -> str:
+    """Tensor-name prefix of a member: none for a single actor (format v1's names)."""
+    return '' if members == 1 else f'm{member}.'
 
 
 @dataclass(frozen=True)
@@ -117,15 +162,25 @@ class RobotActor:
 
 
 class SwingPolicy:
-    """A validated actor: numpy MLP, ReLU hidden layers, tanh output."""
+    """A validated actor: numpy MLP, ReLU hidden layers, tanh output; or an ensemble of them.
+
+    Args:
+        members: the actors' layers (one entry per member; the turn is their mean).
+        metadata: the policy file's metadata (``mode`` and ``layout_version`` at least).
+        weights_path: where the weights came from, if from a file.
+    """
 
     def __init__(
         self,
-        layers: Sequence[tuple[F32, F32]],
+        members: Sequence[Layers],
         metadata: Mapping[str, Any],
         weights_path: Path | None = None,
     ) -> None:
-        self.layers = [(w.astype(np.float32), b.astype(np.float32)) for w, b in layers]
+        if not members:
+            raise ValueError('a policy needs at least one actor')
+        self.members = [
+            [(w.astype(np.float32), b.astype(np.float32)) for w, b in m] for m in members
+        ]
         self.metadata = dict(metadata)
         self.mode = Mode(self.metadata['mode'])
         self.layout_version = int(self.metadata['layout_version'])
@@ -133,12 +188,21 @@ class SwingPolicy:
         self.weights_path = weights_path
         self.sha256 = str(self.metadata.get('weights_sha256', ''))
 
+    @property
+    def layers(self) -> list[tuple[F32, F32]]:
+        """The first (for a single actor: the only) member's layers."""
+        return self.members[0]
+
     def _forward(self, x: F32) -> F32:
-        for k, (w, b) in enumerate(self.layers):
-            x = x @ w.T + b
-            if k < len(self.layers) - 1:
-                x = np.maximum(x, 0.0)
-        return np.tanh(x)
+        out = np.zeros((x.shape[0], 1), dtype=np.float32)
+        for member in self.members:
+            h = x
+            for k, (w, b) in enumerate(member):
+                h = h @ w.T + b
+                if k < len(member) - 1:
+                    h = np.maximum(h, 0.0)
+            out += np.tanh(h)
+        return out / np.float32(len(self.members))
 
     def act_batch(self, obs: F32, robot_ids: Sequence[int] | npt.NDArray[np.int64]) -> F32:
         """(B, OBS_SIZE) observations, (B,) robot ids -> (B,) turns in [-1, 1]."""
@@ -179,7 +243,8 @@ class SwingPolicy:
         return {a: np.array([t], dtype=np.float32) for a, t in zip(agents, turns, strict=True)}
 
 
-def _check_layers(tensors: Mapping[str, npt.NDArray[Any]], shapes: Any) -> list[tuple[F32, F32]]:
+def _check_shapes(shapes: Any) -> list[list[int]]:
+    """``network.layers``, checked to be a non-empty list of [out, in] of positive ints."""
     if not isinstance(shapes, list) or not shapes:
         raise PolicyError('metadata network.layers must be a non-empty list of [out, in]')
     for k, shape in enumerate(shapes):
@@ -189,15 +254,16 @@ def _check_layers(tensors: Mapping[str, npt.NDArray[Any]], shapes: Any) -> list[
             and all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in shape)
         ):
             raise PolicyError(f'metadata network.layers[{k}] is {shape!r}, not [out, in] > 0')
-    expected = {f'l{k}.{p}' for k in range(len(shapes)) for p in ('weight', 'bias')}
-    if set(tensors) != expected:
-        raise PolicyError(
-            f'weights hold tensors {sorted(tensors)}, metadata describes {sorted(expected)}'
-        )
+    return shapes
+
+
+def _check_layers(
+    tensors: Mapping[str, npt.NDArray[Any]], shapes: list[list[int]], prefix: str = ''
+) -> list[tuple[F32, F32]]:
     layers = []
     width = ACTOR_IN
     for k, shape in enumerate(shapes):
-        w, b = tensors[f'l{k}.weight'], tensors[f'l{k}.bias']
+        w, b = tensors[f'{prefix}l{k}.weight'], tensors[f'{prefix}l{k}.bias']
         if list(w.shape) != list(shape) or b.shape != (shape[0],):
             raise PolicyError(
                 f'layer {k}: weights {list(w.shape)}/{list(b.shape)} do not match metadata {shape}'
@@ -246,10 +312,11 @@ def load_policy(
     for key in ('training', 'evaluation'):
         if not isinstance(meta.get(key, {}), dict):
             raise PolicyError(f'metadata {meta_path}: {key!r} must be an object')
-    if meta.get('format') != FORMAT or meta.get('format_version') != FORMAT_VERSION:
+    version = meta.get('format_version')
+    if meta.get('format') != FORMAT or version not in READ_VERSIONS:
         raise PolicyError(
-            f'{meta_path}: format {meta.get("format")!r} v{meta.get("format_version")!r}, '
-            f'expected {FORMAT!r} v{FORMAT_VERSION}'
+            f'{meta_path}: format {meta.get("format")!r} v{version!r}, expected {FORMAT!r} '
+            f'v{" or v".join(map(str, READ_VERSIONS))}'
         )
     if meta.get('layout_version') != expected_layout:
         raise PolicyError(
@@ -287,8 +354,24 @@ def load_policy(
     net = meta.get('network')
     if not isinstance(net, dict) or net.get('input_size') != ACTOR_IN:
         raise PolicyError(f'{meta_path}: network input size must be {ACTOR_IN}')
-    layers = _check_layers(tensors, net.get('layers'))
-    return SwingPolicy(layers, meta, weights)
+    n = net.get('members', 1)
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1 or (version == 1 and n != 1):
+        raise PolicyError(
+            f'{meta_path}: network.members is {n!r}: a whole number >= 1, and 1 in format v1'
+        )
+    shapes: list[list[int]] = _check_shapes(net.get('layers'))
+    expected = {
+        f'{_prefix(j, n)}l{k}.{p}'
+        for j in range(n)
+        for k in range(len(shapes))
+        for p in ('weight', 'bias')
+    }
+    if set(tensors) != expected:
+        raise PolicyError(
+            f'weights hold tensors {sorted(tensors)}, metadata describes {sorted(expected)}'
+        )
+    members = [_check_layers(tensors, shapes, _prefix(j, n)) for j in range(n)]
+    return SwingPolicy(members, meta, weights)
 
 
 def describe(policy: SwingPolicy) -> str:
@@ -297,4 +380,6 @@ def describe(policy: SwingPolicy) -> str:
     rate = ev.get('rate_mean') if isinstance(ev, dict) else None
     rate_s = f'{100 * rate:.2f} %' if isinstance(rate, float) and math.isfinite(rate) else '?'
     shapes = 'x'.join(str(s[0]) for s in policy.metadata['network']['layers'])
-    return f'{policy.mode.value} layout v{policy.layout_version} [{shapes}] rate {rate_s}'
+    n = len(policy.members)
+    nets = f'mean of {n} x [{shapes}]' if n > 1 else f'[{shapes}]'
+    return f'{policy.mode.value} layout v{policy.layout_version} {nets} rate {rate_s}'

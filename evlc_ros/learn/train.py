@@ -18,6 +18,7 @@ the 10,000 episodes of the benchmark), so nothing is selected on the numbers rep
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import os
 import shlex
@@ -80,6 +81,7 @@ def make_agent(cfg: TrainConfig) -> Maddpg:
         grad_clip=cfg.grad_clip,
         action_reg=cfg.action_reg,
         f_loss_weight=cfg.f_loss_weight,
+        actor_average=cfg.actor_average,
     )
 
 
@@ -98,7 +100,7 @@ def actor_layers(
 def numpy_policy(actor: torch.nn.Module, mode: Mode | str) -> SwingPolicy:
     """The actor as the numpy policy that the policy file gives (the same forward pass)."""
     layers = actor_layers(actor)
-    return SwingPolicy(layers, {'mode': Mode(mode).value, 'layout_version': LAYOUT_VERSION})
+    return SwingPolicy([layers], {'mode': Mode(mode).value, 'layout_version': LAYOUT_VERSION})
 
 
 def env_config(cfg: TrainConfig) -> SwingConfig:
@@ -210,7 +212,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
     rng = np.random.default_rng(cfg.seed)
     ep_done, updates, wall_prev = 0, 0, 0.0
     best_rate = -1.0
-    best_actor = {k: v.clone() for k, v in agent.actor.state_dict().items()}
+    best_actor = {k: v.clone() for k, v in agent.eval_actor.state_dict().items()}
     if resume and not ckpt.exists():
         print(f'evlc-train: no checkpoint in {out}: starting from episode 0', file=sys.stderr)
     if resume and ckpt.exists():
@@ -219,8 +221,9 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
         except Exception as exc:  # torch raises pickle's, zip's and its own errors here
             raise ValueError(f'{ckpt} is not a readable checkpoint: {exc}') from exc
         saved = TrainConfig.from_dict(data['config'])
-        # Only the length, the folder (a copied run), logging and progress may change.
-        free = {'episodes', 'out', 'progress', 'tensorboard', 'eval_episodes'}
+        # Only the length, the folder (a copied run), logging, progress and what chooses the
+        # kept actor (validation size, the averaged actor) may change: none alters training.
+        free = {'episodes', 'out', 'progress', 'tensorboard', 'eval_episodes', 'actor_average'}
         diff = [k for k, v in cfg.to_dict().items() if k not in free and saved.to_dict()[k] != v]
         if diff:
             raise ValueError(f'config differs from the checkpoint in: {", ".join(diff)}')
@@ -231,6 +234,16 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
         ep_done, updates = int(data['episode']), int(data['updates'])
         wall_prev, best_rate = float(data['wall_s']), float(data['best_rate'])
         best_actor = data['best_actor']
+        if saved.eval_episodes != cfg.eval_episodes and best_rate >= 0.0:
+            # A best score on another validation set is not comparable with the new checks.
+            kept = copy.deepcopy(agent.actor)  # a new net would draw from torch's RNG
+            kept.load_state_dict(best_actor)
+            best_rate = validate(kept, cfg, cfg.eval_episodes, VAL_SEED).rate_mean
+            print(
+                f'evlc-train: validation now {cfg.eval_episodes} episodes: the kept actor '
+                f'scores {100 * best_rate:.2f} % on them',
+                file=sys.stderr,
+            )
     cfg.save_yaml(out / 'config.yaml')
     (out / 'command.txt').write_text((command or '') + '\n')
     log = _Logger(out, cfg.tensorboard, ep_done)
@@ -302,7 +315,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
             **{name: float(np.mean(v)) for name, v in losses.items()},
         }
         if ep_done % cfg.eval_every == 0 or ep_done >= cfg.episodes:
-            last_val = validate(agent.actor, cfg, cfg.eval_episodes, VAL_SEED)
+            last_val = validate(agent.eval_actor, cfg, cfg.eval_episodes, VAL_SEED)
             row.update(
                 val_rate=last_val.rate_mean,
                 val_rate_se=last_val.rate_se,
@@ -310,7 +323,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
             )
             if learning and last_val.rate_mean > best_rate:
                 best_rate = last_val.rate_mean
-                best_actor = {k: v.clone() for k, v in agent.actor.state_dict().items()}
+                best_actor = {k: v.clone() for k, v in agent.eval_actor.state_dict().items()}
         log.row(row)
         if bar is not None:
             bar.update(e)

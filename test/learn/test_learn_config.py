@@ -85,3 +85,10 @@ def test_lr_end_redundant_penalty_and_bc_are_checked() -> None:
         TrainConfig(bc_weight=-1.0)
     with pytest.raises(ValueError, match='bc_fade'):
         TrainConfig(bc_fade=0.0)
+
+
+def test_actor_average_is_checked() -> None:
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match='actor_average'):
+            TrainConfig(actor_average=bad)
+    assert TrainConfig(actor_average=0.998).actor_average == 0.998

@@ -192,3 +192,34 @@ def _replay_of_episodes() -> Replay:
             o[t + 1], st[t + 1] = [obs[a] for a in AGENTS], env.state()
         buf.add(o, st, act, np.zeros((20, 3), np.float32))
     return buf
+
+
+def test_averaged_actor_follows_the_online_one_at_its_rate() -> None:
+    b = sample(_replay_of_episodes(), np.random.default_rng(4), 64)
+
+    def agent(average: float) -> Maddpg:
+        torch.manual_seed(0)
+        return Maddpg(
+            hidden=16, actor_layers=2, critic_layers=2, f_layers=2, predictive=True,
+            lr_actor=1e-2, lr_critic=1e-3, gamma=0.9, tau=0.01, grad_clip=10.0,
+            action_reg=1e-3, f_loss_weight=1.0, actor_average=average,
+        )  # fmt: skip
+
+    off = agent(0.0)
+    assert off.eval_actor is off.actor
+    assert off.actor_avg is None
+    on = agent(0.75)
+    assert on.actor_avg is not None
+    assert on.eval_actor is on.actor_avg
+    w0 = on.actor.net[0].weight.detach().clone()
+    on.update(b)
+    w1 = on.actor.net[0].weight.detach()
+    # One step of the average: 0.75 of the old weights, 0.25 of the new.
+    expected = 0.75 * w0 + 0.25 * w1
+    torch.testing.assert_close(on.actor_avg.net[0].weight, expected)
+    assert not torch.equal(on.actor_avg.net[0].weight, w1)
+    assert not any(p.requires_grad for p in on.actor_avg.parameters())
+    restored = agent(0.75)
+    restored.load_state_dict(on.state_dict())
+    assert restored.actor_avg is not None
+    assert torch.equal(restored.actor_avg.net[0].weight, on.actor_avg.net[0].weight)

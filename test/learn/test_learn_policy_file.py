@@ -17,6 +17,7 @@ from evlc_ros.learn.policy_file import (
     describe,
     load_policy,
     paths_of,
+    save_ensemble,
     save_policy,
 )
 from evlc_ros.learn.train import actor_layers
@@ -244,8 +245,90 @@ def test_shipped_policies_load_and_play(mode: str) -> None:
     ev = pol.metadata['evaluation']
     assert ev['episodes'] == 10_000
     assert ev['rate_mean'] > 0.95
-    command = pol.metadata['training']['command'].split()
-    assert command[0] == 'evlc-train'
-    assert command[command.index('--config') + 1] == f'config/train/{mode}.yaml'
+    training = pol.metadata['training']
+    for member in training.get('members', [training]):  # an ensemble records each run's
+        command = member['command'].split()
+        assert command[0] == 'evlc-train'
+        assert command[command.index('--config') + 1] == f'config/train/{mode}.yaml'
     # A few test episodes replay the recorded evaluation's level (same seeds).
     assert evaluate(pol, mode, episodes=20).rate_mean > 0.9
+
+
+def _ensemble(tmp_path: Path, n: int = 3) -> tuple[Path, list[Actor]]:
+    actors = []
+    for j in range(n):
+        torch.manual_seed(10 + j)
+        actors.append(Actor(hidden=16, layers=3))
+    meta = save_ensemble(
+        tmp_path / 'ens',
+        [actor_layers(a) for a in actors],
+        mode='radio-id',
+        training={'members': [{'seed': j} for j in range(n)]},
+    )
+    return meta, actors
+
+
+def test_ensemble_round_trip_is_the_mean_of_its_members(tmp_path: Path) -> None:
+    meta_path, actors = _ensemble(tmp_path)
+    pol = load_policy(meta_path, expected_mode='radio-id')
+    meta = _meta(meta_path)
+    assert (meta['format_version'], meta['network']['members']) == (2, 3)
+    assert len(pol.members) == 3
+    obs = np.random.default_rng(0).uniform(-1, 1, (5, OBS_SIZE)).astype(np.float32)
+    ids = np.array([0, 1, 2, 0, 1])
+    x = torch.from_numpy(np.concatenate([obs, np.eye(3, dtype=np.float32)[ids]], axis=1))
+    with torch.no_grad():
+        each = torch.stack([a(x)[:, 0] for a in actors])
+    np.testing.assert_allclose(pol.act_batch(obs, ids), each.mean(0).numpy(), atol=1e-6)
+    assert not np.allclose(each[0].numpy(), each.mean(0).numpy(), atol=1e-3)  # members differ
+    assert 'mean of 3 x [16x16x1]' in describe(pol)
+    # A single actor is still written as format 1, with v1's tensor names.
+    single = save_policy(tmp_path / 'one', actor_layers(actors[0]), mode='radio', training={})
+    assert _meta(single)['format_version'] == 1
+    assert 'members' not in _meta(single)['network']
+
+
+def test_ensemble_metadata_must_match_its_tensors(tmp_path: Path) -> None:
+    meta_path, _ = _ensemble(tmp_path)
+    meta = _meta(meta_path)
+    for members, why in ((2, 'metadata describes'), (0, 'members'), ('3', 'members')):
+        _write(meta_path, {**meta, 'network': {**meta['network'], 'members': members}})
+        with pytest.raises(PolicyError, match=why):
+            load_policy(meta_path)
+    # Format 1 holds one actor only: an ensemble claiming it is refused.
+    _write(meta_path, {**meta, 'format_version': 1})
+    with pytest.raises(PolicyError, match='1 in format v1'):
+        load_policy(meta_path)
+    with pytest.raises(ValueError, match='same layer shapes'):
+        save_ensemble(
+            tmp_path / 'bad',
+            [actor_layers(Actor(16, 3)), actor_layers(Actor(8, 3))],
+            mode='radio',
+            training={},
+        )
+
+
+def test_publish_of_several_runs_writes_their_ensemble(tmp_path: Path, saved: Path) -> None:
+    from evlc_ros.learn.publish import main, publish
+
+    torch.manual_seed(5)
+    other = save_policy(
+        tmp_path / 'q',
+        actor_layers(Actor(hidden=16, layers=3)),
+        mode='radio',
+        training={'seed': 4, 'command': 'evlc-train --seed 4'},
+    )
+    meta = publish([saved, other], tmp_path / 'out' / 'radio', episodes=3)
+    pol = load_policy(meta, expected_mode='radio')
+    assert len(pol.members) == 2
+    training = pol.metadata['training']
+    assert [m['seed'] for m in training['members']] == [3, 4]
+    assert pol.metadata['evaluation']['rate_mean'] == evaluate(pol, 'radio', episodes=3).rate_mean
+    # Runs of another mode do not mix.
+    torch.manual_seed(6)
+    wrong = save_policy(
+        tmp_path / 'r', actor_layers(Actor(hidden=16, layers=3)), mode='none', training={}
+    )
+    argv = [str(saved), str(wrong), str(tmp_path / 'x'), '--episodes', '2']
+    assert main(argv) == 2
+    assert not (tmp_path / 'x.json').exists()

@@ -14,7 +14,7 @@ import torch
 
 from evlc_ros.learn.config import TrainConfig
 from evlc_ros.learn.policy_file import load_policy
-from evlc_ros.learn.train import main, read_log, train
+from evlc_ros.learn.train import VAL_SEED, main, make_agent, read_log, train, validate
 from evlc_ros.swing.harness import EVAL_SEED, evaluate
 from evlc_ros.swing.policies import RandomPolicy
 
@@ -136,3 +136,53 @@ def test_lr_end_decays_both_rates_to_its_factor(tmp_path: Path) -> None:
     assert const['opt_actor']['param_groups'][0]['lr'] == cfg.lr_actor
     w = 'net.0.weight'
     assert not torch.equal(agent['actor'][w], const['actor'][w])  # the decay changed the run
+
+
+def test_averaged_actor_is_kept_and_does_not_change_training(tmp_path: Path) -> None:
+    train(_tiny(tmp_path / 'a'))
+    train(_tiny(tmp_path / 'b', actor_average=0.9))
+    plain = torch.load(tmp_path / 'a' / 'checkpoint.pt', weights_only=True)
+    avg = torch.load(tmp_path / 'b' / 'checkpoint.pt', weights_only=True)
+    w = 'net.0.weight'
+    # The average only follows: the online actor and the log's losses are the same run.
+    assert torch.equal(plain['agent']['actor'][w], avg['agent']['actor'][w])
+    assert 'actor_avg' not in plain['agent']
+    assert not torch.equal(avg['agent']['actor_avg'][w], avg['agent']['actor'][w])
+    loss = [r['loss_q'] for r in read_log(tmp_path / 'a' / 'log.csv')]
+    assert loss == [r['loss_q'] for r in read_log(tmp_path / 'b' / 'log.csv')]
+    # With one validation, at the end, the kept actor is the average then, not the online one.
+    train(_tiny(tmp_path / 'e', actor_average=0.9, eval_every=32))
+    one = torch.load(tmp_path / 'e' / 'checkpoint.pt', weights_only=True)
+    assert torch.equal(one['best_actor'][w], one['agent']['actor_avg'][w])
+    layers = load_policy(tmp_path / 'e' / 'policy.json').layers
+    np.testing.assert_array_equal(layers[0][0], one['agent']['actor_avg'][w].numpy())
+    # Turned on at a resume, the average starts from the online actor; training goes on alike.
+    train(_tiny(tmp_path / 'c', episodes=16))
+    train(_tiny(tmp_path / 'c', actor_average=0.9), resume=True)
+    late = torch.load(tmp_path / 'c' / 'checkpoint.pt', weights_only=True)
+    assert torch.equal(late['agent']['actor'][w], plain['agent']['actor'][w])
+    assert 'actor_avg' in late['agent']
+
+
+def test_resume_with_more_validation_episodes_rescores_the_kept_actor(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    res = train(_tiny(tmp_path / 'a', episodes=16))
+    kept = torch.load(tmp_path / 'a' / 'checkpoint.pt', weights_only=True)['best_actor']
+    cfg = _tiny(tmp_path / 'a', episodes=16, eval_episodes=12)
+    again = train(cfg, resume=True)  # nothing left to train: only the rescoring
+    actor = make_agent(cfg).actor
+    actor.load_state_dict(kept)
+    expected = validate(actor, cfg, 12, VAL_SEED).rate_mean
+    assert again.best_val_rate == expected
+    assert 'validation now 12 episodes' in capsys.readouterr().err
+    assert res.best_val_rate != expected  # 4 episodes scored it otherwise
+    # Training goes on as if nothing had changed: the same online actor as a straight run.
+    train(_tiny(tmp_path / 'a', eval_episodes=12), resume=True)
+    train(_tiny(tmp_path / 'b'))
+    w = 'net.0.weight'
+    late, straight = (
+        torch.load(tmp_path / run / 'checkpoint.pt', weights_only=True)['agent']['actor'][w]
+        for run in ('a', 'b')
+    )
+    assert torch.equal(late, straight)
