@@ -313,7 +313,7 @@ def load_policy(
         if not isinstance(meta.get(key, {}), dict):
             raise PolicyError(f'metadata {meta_path}: {key!r} must be an object')
     version = meta.get('format_version')
-    if meta.get('format') != FORMAT or version not in READ_VERSIONS:
+    if meta.get('format') != FORMAT or type(version) is not int or version not in READ_VERSIONS:
         raise PolicyError(
             f'{meta_path}: format {meta.get("format")!r} v{version!r}, expected {FORMAT!r} '
             f'v{" or v".join(map(str, READ_VERSIONS))}'

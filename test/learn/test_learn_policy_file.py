@@ -295,6 +295,11 @@ def test_ensemble_metadata_must_match_its_tensors(tmp_path: Path) -> None:
         _write(meta_path, {**meta, 'network': {**meta['network'], 'members': members}})
         with pytest.raises(PolicyError, match=why):
             load_policy(meta_path)
+    # Versions other than 1 and 2, or not a whole number, are refused by name.
+    for version in (3, True, 2.0, '2'):
+        _write(meta_path, {**meta, 'format_version': version})
+        with pytest.raises(PolicyError, match=r'expected .evlc-swing-policy. v1 or v2'):
+            load_policy(meta_path)
     # Format 1 holds one actor only: an ensemble claiming it is refused.
     _write(meta_path, {**meta, 'format_version': 1})
     with pytest.raises(PolicyError, match='1 in format v1'):
