@@ -106,8 +106,8 @@ def save_ensemble(
 
     if not members:
         raise ValueError('a policy needs at least one actor')
-    shapes = [[int(w.shape[0]), int(w.shape[1])] for w, _ in members[0]]
-    if any([[int(w.shape[0]), int(w.shape[1])] for w, _ in m] != shapes for m in members):
+    shapes = _shapes(members[0])
+    if any(_shapes(m) != shapes for m in members):
         raise ValueError('the members of an ensemble must have the same layer shapes')
     weights, meta_path = paths_of(path)
     weights.parent.mkdir(parents=True, exist_ok=True)
@@ -142,6 +142,11 @@ def save_ensemble(
     }
     meta_path.write_text(json.dumps(meta, indent=2) + '\n')
     return meta_path
+
+
+def _shapes(layers: Layers) -> list[list[int]]:
+    """[out, in] of each weight, as ``network.layers`` records them."""
+    return [[int(w.shape[0]), int(w.shape[1])] for w, _ in layers]
 
 
 def _prefix(member: int, members: int) -> str:

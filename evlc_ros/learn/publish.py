@@ -57,13 +57,13 @@ def ensemble(runs: Sequence[str | Path]) -> SwingPolicy:
     if len(pols) == 1:
         return pols[0]
     first = pols[0]
+    first_reward = run_config(first.metadata['training']).get('vlc_reward')
     for pol, run in zip(pols, runs, strict=True):
         if pol.mode is not first.mode:
             raise ValueError(f'{run}: mode {pol.mode.value}, the first run has {first.mode.value}')
         if pol.metadata['network']['layers'] != first.metadata['network']['layers']:
             raise ValueError(f'{run}: layer shapes differ from the first run')
-        reward = run_config(pol.metadata['training']).get('vlc_reward')
-        if reward != run_config(first.metadata['training']).get('vlc_reward'):
+        if run_config(pol.metadata['training']).get('vlc_reward') != first_reward:
             raise ValueError(f'{run}: vlc_reward differs from the first run')
     training = {
         'ensemble': "mean of the members' turns",
