@@ -16,6 +16,8 @@ from evlc_ros.swing.env import CREDITS
 from evlc_ros.swing.layout import Mode
 
 CRITICS = ('predictive', 'mlp')
+#: TrainConfig.bc_teacher: what the keeper rule of the BC term reads.
+BC_TEACHERS = ('observation', 'state')
 
 
 @dataclass
@@ -38,6 +40,10 @@ class TrainConfig:
             rule on the same observation); 0 = off (the paper's MADDPG).
         bc_fade: fraction of the learning episodes over which bc_weight falls linearly to 0
             (above 1 it never gets there: 2 ends at half the weight).
+        bc_teacher: what the BC term's keeper rule reads: 'observation' (the robot's own,
+            what it could run itself) or 'state' (it holds by what the whole team sees, as
+            if every message arrived: the env's global state, like the critic's input, so
+            used in training only; ``swing.policies.keeper_sweep_team_actions``).
         actor_average: decay per update of a running average of the actor's weights
             (exponential, horizon about 1 / (1 - decay) updates) that validation scores and
             the policy file keeps instead of the online actor; 0 = off (the paper's: the
@@ -81,6 +87,7 @@ class TrainConfig:
     redundant_penalty: float = 0.0
     bc_weight: float = 0.0
     bc_fade: float = 0.5
+    bc_teacher: str = 'observation'
     actor_average: float = 0.0
     seed: int = 0
     episodes: int = 4000
@@ -137,6 +144,8 @@ class TrainConfig:
             raise ValueError('redundant_penalty must be >= 0')
         if self.bc_weight < 0.0 or self.bc_fade <= 0.0:
             raise ValueError('bc_weight must be >= 0 and bc_fade > 0')
+        if self.bc_teacher not in BC_TEACHERS:
+            raise ValueError(f'bc_teacher must be one of {BC_TEACHERS}, got {self.bc_teacher!r}')
         if not 0.0 <= self.actor_average < 1.0:
             raise ValueError('actor_average must be in [0, 1)')
         if not 0.0 < self.lr_end <= 1.0:
@@ -216,6 +225,8 @@ def add_config_flags(parser: argparse.ArgumentParser) -> None:
             extra['choices'] = [m.value for m in Mode]
         if f.name == 'critic':
             extra['choices'] = list(CRITICS)
+        if f.name == 'bc_teacher':
+            extra['choices'] = list(BC_TEACHERS)
         text = helps.get(f.name, '').replace('%', '%%')
         group.add_argument(
             flag, dest=f.name, type=conv, default=None, help=f'{text} [{f.default}]', **extra

@@ -25,9 +25,10 @@ import numpy.typing as npt
 import torch
 from torch import nn
 
-from evlc_ros.swing.env import STATE_SIZE
+from evlc_ros.learn.config import BC_TEACHERS
+from evlc_ros.swing.env import STATE_SIZE, unpack_state
 from evlc_ros.swing.layout import N_LANDMARKS, N_ROBOTS, OBS_SIZE, OWN_LANDMARKS
-from evlc_ros.swing.policies import keeper_sweep_actions
+from evlc_ros.swing.policies import keeper_sweep_actions, keeper_sweep_team_actions
 
 ACTOR_IN = OBS_SIZE + N_ROBOTS
 CRITIC_IN = N_ROBOTS * OBS_SIZE + STATE_SIZE + N_ROBOTS + N_ROBOTS
@@ -151,12 +152,25 @@ class Batch:
     act: torch.Tensor  # (B, 3) buffer actions, ordered
     rew: torch.Tensor  # (B,)
     topo_next: torch.Tensor  # (B, 9) next own landmark bits, ordered
+    state: npt.NDArray[np.float32]  # (B, STATE_SIZE) the global state the actions were taken in
+    robot: npt.NDArray[np.int64]  # (B,) the critic's robot
 
-    @property
-    def teacher(self) -> torch.Tensor:
-        """(B,) the keeper rule's action for the critic's robot (the BC term; only then)."""
+    def teacher(self, source: str = 'observation') -> torch.Tensor:
+        """(B,) the keeper rule's action for the critic's robot (the BC term; only then).
+
+        Args:
+            source: 'observation': the rule on the robot's own observation, what it could
+                run itself; 'state': it holds by what the whole team sees (the global state,
+                centralised like the critic, so only for training), searching as the first.
+        """
         own = self.obs_all[:, 0, :OBS_SIZE].numpy()
-        return torch.from_numpy(keeper_sweep_actions(own))
+        if source == 'observation':
+            return torch.from_numpy(keeper_sweep_actions(own))
+        if source != 'state':
+            raise ValueError(f'teacher source must be one of {BC_TEACHERS}, got {source!r}')
+        angles, seen = unpack_state(self.state)
+        landmarks = seen[:, :, N_ROBOTS:]
+        return torch.from_numpy(keeper_sweep_team_actions(own, landmarks, angles, self.robot))
 
 
 EYE = np.eye(N_ROBOTS, dtype=np.float32)
@@ -191,6 +205,8 @@ def sample(buf: Replay, rng: np.random.Generator, n: int) -> Batch:
         act=torch.from_numpy(act),
         rew=torch.from_numpy(buf.rew[ep, t, i]),
         topo_next=torch.from_numpy(np.ascontiguousarray(topo)),
+        state=st,
+        robot=i,
     )
 
 
@@ -245,13 +261,16 @@ class Maddpg:
             for group in opt.param_groups:
                 group['lr'] = lr * factor
 
-    def update(self, b: Batch, bc_weight: float = 0.0) -> dict[str, float]:
+    def update(
+        self, b: Batch, bc_weight: float = 0.0, bc_teacher: str = 'observation'
+    ) -> dict[str, float]:
         """One critic and one actor step; returns the losses.
 
         Args:
             b: the minibatch.
             bc_weight: weight of the actor's squared distance to the keeper rule's action
                 (behaviour cloning from a hand rule, as DDPG from demonstrations); 0 = off.
+            bc_teacher: what the rule reads (:meth:`Batch.teacher`).
         """
         n = b.x.shape[0]
         with torch.no_grad():
@@ -279,7 +298,8 @@ class Maddpg:
         q_pi, _ = self.critic(_with_actions(x_wo, act, b.onehot), detach_f=False)
         loss_a = -q_pi.mean() + self.action_reg * (own**2).mean()
         if bc_weight:
-            loss_a = loss_a + bc_weight * ((torch.tanh(own[:, 0]) - b.teacher) ** 2).mean()
+            target = b.teacher(bc_teacher)
+            loss_a = loss_a + bc_weight * ((torch.tanh(own[:, 0]) - target) ** 2).mean()
         self.opt_actor.zero_grad()
         loss_a.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), self.grad_clip)

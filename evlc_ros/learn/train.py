@@ -295,7 +295,9 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
                 rew_ep[k, t] = [rew[ag] for ag in AGENTS]
             if learning and buf.size > 0:
                 for _ in range(cfg.updates_per_step):
-                    stats = agent.update(sample(buf, rng, cfg.batch), bc_weight=bc)
+                    stats = agent.update(
+                        sample(buf, rng, cfg.batch), bc_weight=bc, bc_teacher=cfg.bc_teacher
+                    )
                     updates += 1
                     for name, v in stats.items():
                         losses.setdefault(name, []).append(v)

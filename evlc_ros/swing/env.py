@@ -33,6 +33,22 @@ from evlc_ros.swing.layout import (
 AGENTS = tuple(f'robot_{k}' for k in range(N_ROBOTS))
 STEPS_PER_EPISODE = 20
 STATE_SIZE = 2 * geo.N_ENTITIES + N_ROBOTS + N_ROBOTS * geo.N_ENTITIES
+_STATE_ANGLES = 2 * geo.N_ENTITIES  # SimpleSwingEnv.state(): positions, angles, seen matrix
+
+
+def unpack_state(
+    state: npt.NDArray[np.float32],
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """Angles and what each robot sees, from global states (..., STATE_SIZE).
+
+    Returns:
+        (..., N_ROBOTS) turntable angles in degrees, and (..., N_ROBOTS, N_ENTITIES) the seen
+        matrix of :meth:`SimpleSwingEnv.state` (robots first, then landmarks).
+    """
+    st = np.asarray(state)
+    angles = st[..., _STATE_ANGLES : _STATE_ANGLES + N_ROBOTS].astype(np.float64) * ANGLE_MAX_DEG
+    seen = st[..., _STATE_ANGLES + N_ROBOTS :].reshape(*st.shape[:-1], N_ROBOTS, geo.N_ENTITIES)
+    return angles, np.asarray(seen > 0.5, dtype=np.bool_)
 
 
 #: SwingConfig.credit: the team penalty for all (the paper's), or each robot's difference reward.

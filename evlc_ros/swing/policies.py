@@ -139,6 +139,29 @@ def keeper_holds(obs: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
     return np.asarray(team.all(axis=1) | (mine & ~beaten).any(axis=1), dtype=np.bool_)
 
 
+def keeper_holds_team(
+    seen: npt.NDArray[np.bool_], angles_deg: npt.NDArray[np.float64], robot: npt.NDArray[np.int64]
+) -> npt.NDArray[np.bool_]:
+    """:func:`keeper_holds` from what the whole team sees (a centralised teacher for training).
+
+    The same rule as if every message had arrived (radio): robot ``robot[b]`` holds when the
+    team sees every landmark, or when it sees a landmark that no robot with a smaller angle in
+    whole degrees sees.
+
+    Args:
+        seen: (B, N_ROBOTS, N_LANDMARKS) which landmarks each robot sees.
+        angles_deg: (B, N_ROBOTS) turntable angles.
+        robot: (B,) the robot whose rule it is.
+    """
+    rows = np.arange(seen.shape[0])
+    deg = np.round(angles_deg)
+    mine = seen[rows, robot]  # (B, L)
+    lower = deg < deg[rows, robot][:, None]  # (B, R): they keep a shared landmark, not me
+    beaten = (seen & lower[:, :, None]).any(axis=1)
+    team = np.all(np.any(seen, axis=1), axis=1)
+    return np.asarray(team | (mine & ~beaten).any(axis=1), dtype=np.bool_)
+
+
 def last_turn_direction(obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
     """+1 / -1 per robot of a batch: the sign of its last turn, else towards the farther end.
 
@@ -165,6 +188,21 @@ def keeper_sweep_actions(obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32
     ``evlc-train --bc-weight``.
     """
     return np.where(keeper_holds(obs), 0.0, last_turn_direction(obs)).astype(np.float32)
+
+
+def keeper_sweep_team_actions(
+    obs: npt.NDArray[np.float32],
+    seen: npt.NDArray[np.bool_],
+    angles_deg: npt.NDArray[np.float64],
+    robot: npt.NDArray[np.int64],
+) -> npt.NDArray[np.float32]:
+    """:func:`keeper_sweep_actions` holding by :func:`keeper_holds_team` (``--bc-teacher state``).
+
+    Holds by what the whole team sees, searches like the stateless rule from the robot's own
+    observation (B, OBS_SIZE).
+    """
+    holds = keeper_holds_team(seen, angles_deg, robot)
+    return np.where(holds, 0.0, last_turn_direction(obs)).astype(np.float32)
 
 
 class KeeperSweepPolicy:

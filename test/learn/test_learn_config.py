@@ -85,6 +85,9 @@ def test_lr_end_redundant_penalty_and_bc_are_checked() -> None:
         TrainConfig(bc_weight=-1.0)
     with pytest.raises(ValueError, match='bc_fade'):
         TrainConfig(bc_fade=0.0)
+    with pytest.raises(ValueError, match='bc_teacher'):
+        TrainConfig(bc_teacher='oracle')
+    assert TrainConfig(bc_teacher='state').bc_teacher == 'state'
 
 
 def test_actor_average_is_checked() -> None:

@@ -157,8 +157,9 @@ def test_bc_term_pulls_the_actor_to_the_keeper_rule() -> None:
     buf = _replay_of_episodes()
     b = sample(buf, np.random.default_rng(3), 128)
     own = b.x[:, :OBS_SIZE].numpy()
-    np.testing.assert_array_equal(b.teacher.numpy(), keeper_sweep_actions(own))
-    assert set(np.unique(b.teacher.numpy())) == {-1.0, 0.0, 1.0}
+    teacher = b.teacher()
+    np.testing.assert_array_equal(teacher.numpy(), keeper_sweep_actions(own))
+    assert set(np.unique(teacher.numpy())) == {-1.0, 0.0, 1.0}
 
     def gap(bc_weight: float) -> float:
         torch.manual_seed(0)
@@ -171,17 +172,50 @@ def test_bc_term_pulls_the_actor_to_the_keeper_rule() -> None:
             agent.update(b, bc_weight=bc_weight)
         with torch.no_grad():
             act = agent.actor(b.obs_all[:, 0]).squeeze(-1)
-        return float(((act - b.teacher) ** 2).mean())
+        return float(((act - teacher) ** 2).mean())
 
     assert gap(5.0) < 0.5 * gap(0.0)
 
 
-def _replay_of_episodes() -> Replay:
-    """Real env episodes (radio-id, random turns): observations the rule can read."""
+@pytest.mark.parametrize(('mode', 'equal'), [('radio', True), ('event-vlc', False)])
+def test_state_teacher_is_the_rule_with_every_message(mode: str, equal: bool) -> None:
+    """With every message the team rule is the observation's; in event-VLC it knows more."""
+    b = sample(_replay_of_episodes(mode, episodes=8), np.random.default_rng(5), 512)
+    own, team = b.teacher('observation').numpy(), b.teacher('state').numpy()
+    assert np.array_equal(own, team) == equal
+    # It differs only in holding: a searching robot turns the same way under both.
+    both = (own != 0.0) & (team != 0.0)
+    np.testing.assert_array_equal(own[both], team[both])
+    with pytest.raises(ValueError, match='teacher source'):
+        b.teacher('oracle')
+
+
+def test_bc_with_the_state_teacher_clones_it() -> None:
+    b = sample(_replay_of_episodes('event-vlc', episodes=8), np.random.default_rng(6), 128)
+    team = b.teacher('state')
+
+    def gap(bc_weight: float) -> float:
+        torch.manual_seed(0)
+        agent = Maddpg(
+            hidden=32, actor_layers=2, critic_layers=2, f_layers=2, predictive=True,
+            lr_actor=3e-3, lr_critic=1e-3, gamma=0.9, tau=0.01, grad_clip=10.0,
+            action_reg=1e-3, f_loss_weight=1.0,
+        )  # fmt: skip
+        for _ in range(150):
+            agent.update(b, bc_weight=bc_weight, bc_teacher='state')
+        with torch.no_grad():
+            act = agent.actor(b.obs_all[:, 0]).squeeze(-1)
+        return float(((act - team) ** 2).mean())
+
+    assert gap(5.0) < 0.5 * gap(0.0)
+
+
+def _replay_of_episodes(mode: str = 'radio-id', episodes: int = 4) -> Replay:
+    """Real env episodes (random turns): observations the rule can read."""
     rng = np.random.default_rng(2)
-    buf = Replay(4)
-    env = SimpleSwingEnv('radio-id')
-    for ep in range(4):
+    buf = Replay(episodes)
+    env = SimpleSwingEnv(mode)
+    for ep in range(episodes):
         obs, _ = env.reset(seed=ep)
         o = np.zeros((21, 3, OBS_SIZE), np.float32)
         st = np.zeros((21, STATE_SIZE), np.float32)

@@ -7,7 +7,7 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from evlc_ros.swing import layout as lay
-from evlc_ros.swing.env import AGENTS, SimpleSwingEnv, SwingConfig, apply_action
+from evlc_ros.swing.env import AGENTS, SimpleSwingEnv, SwingConfig, apply_action, unpack_state
 from evlc_ros.swing.layout import FRAME_SIZE, MESSAGE_SIZE, MESSAGES, N_ROBOTS, SIGHTINGS, Mode
 from evlc_ros.swing.policies import RandomPolicy
 
@@ -297,3 +297,19 @@ def test_env_observation_equals_builder_on_plain_data(mode: str) -> None:
                 break
             obs, *_ = env.step(pol(obs))
             t += 1
+
+
+def test_unpack_state_reads_back_angles_and_the_seen_matrix() -> None:
+    env = SimpleSwingEnv('event-vlc')
+    env.reset(seed=7)
+    states, angles, seens = [], [], []
+    for t in range(6):
+        states.append(env.state())
+        angles.append(env.angles.copy())
+        seens.append(env.records[-1].seen.copy())
+        env.step({a: np.array([0.7 if t % 2 else -0.4], np.float32) for a in AGENTS})
+    got_angles, got_seen = unpack_state(np.stack(states))
+    np.testing.assert_allclose(got_angles, np.stack(angles), atol=1e-4)
+    np.testing.assert_array_equal(got_seen, np.stack(seens))
+    assert got_seen.any()
+    assert not got_seen.all()

@@ -10,7 +10,7 @@ import pytest
 from PIL import Image
 
 from evlc_ros.swing import geometry as geo
-from evlc_ros.swing.env import SimpleSwingEnv, SwingConfig
+from evlc_ros.swing.env import SimpleSwingEnv, SwingConfig, unpack_state
 from evlc_ros.swing.harness import benchmark, evaluate, format_table, plot_results, run_episode
 from evlc_ros.swing.layout import Mode, quantize_angle
 from evlc_ros.swing.oracle import OraclePolicy, plan_episode
@@ -18,6 +18,7 @@ from evlc_ros.swing.policies import (
     KeeperSweepPolicy,
     RandomPolicy,
     SweepPolicy,
+    keeper_holds_team,
     keeper_sweep_actions,
 )
 from evlc_ros.swing.render import save_gif, save_png
@@ -286,6 +287,10 @@ def test_keeper_sweep_holds_exactly_the_keepers(mode: str) -> None:
             batch = keeper_sweep_actions(np.stack([obs[a] for a in env.possible_agents]))
             assert [b == 0.0 for b in batch] == [acts[a][0] == 0.0 for a in env.possible_agents]
             assert set(np.abs(batch[batch != 0.0])) <= {1.0}
+            # The team form reads the same from the global state: every message arrives.
+            angles, seen_all = unpack_state(env.state()[None].repeat(3, axis=0))
+            team = keeper_holds_team(seen_all[:, :, 3:], angles, np.arange(3))
+            assert team.tolist() == [b == 0.0 for b in batch]
             obs, *_ = env.step(acts)
     assert holds > 0
     assert searches > 0
