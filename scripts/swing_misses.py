@@ -6,7 +6,12 @@ For each policy file, plays the harness's episodes and prints:
 - the *late* misses (steps >= ``--late``, when the oracle misses none): how many episodes have
   one, how many late steps such an episode misses (a histogram: the tail is the episodes stuck
   for good), and in how many of those steps 0, 1, 2 or 3 robots were turning (|turn| > 5 % of
-  the 30-degree limit) and some landmark was seen by two robots while another was seen by none.
+  the 30-degree limit) and some landmark was seen by two robots while another was seen by none;
+  and in how many such a shared landmark had a watcher that heard from no other of its watchers
+  (it cannot know the landmark is shared: in event-VLC, the watchers that do not see each other);
+- over all robot-steps, how often the keeper rule decides otherwise on the robot's observation
+  than on what the whole team sees (``policies.keeper_holds`` against ``keeper_holds_team``):
+  how often the robot cannot tell from what it received whether it keeps a landmark alone.
 
 Examples::
 
@@ -31,9 +36,10 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from evlc_ros.learn.policy_file import load_policy  # noqa: E402
-from evlc_ros.swing.env import SimpleSwingEnv, SwingConfig  # noqa: E402
+from evlc_ros.swing.env import AGENTS, SimpleSwingEnv, SwingConfig, unpack_state  # noqa: E402
 from evlc_ros.swing.harness import EVAL_SEED  # noqa: E402
 from evlc_ros.swing.layout import N_LANDMARKS, N_ROBOTS  # noqa: E402
+from evlc_ros.swing.policies import keeper_holds, keeper_holds_team  # noqa: E402
 
 TURNING = 0.05  # |action| above this is a turn (1.5 degrees)
 
@@ -46,7 +52,8 @@ def analyse(path: str, episodes: int, seed: int, late: int, progress: bool) -> d
     per_step = np.zeros(steps + 1)
     late_steps: list[int] = []
     turning = np.zeros(N_ROBOTS + 1, np.int64)
-    dup = 0
+    dup = hidden = differ = robot_steps = 0
+    robots = np.arange(N_ROBOTS)
     it: Any = range(episodes)
     if progress:
         from tqdm import tqdm
@@ -56,6 +63,11 @@ def analyse(path: str, episodes: int, seed: int, late: int, progress: bool) -> d
         obs, _ = env.reset(seed=seed + k)
         actions = []
         while env.agents:
+            angles, seen_all = unpack_state(np.repeat(env.state()[None], N_ROBOTS, axis=0))
+            own = keeper_holds(np.stack([obs[a] for a in AGENTS]))
+            team = keeper_holds_team(seen_all[:, :, N_ROBOTS:], angles, robots)
+            differ += int((own != team).sum())
+            robot_steps += N_ROBOTS
             act = pol(obs)
             actions.append([float(np.asarray(act[a]).reshape(-1)[0]) for a in env.agents])
             obs, *_ = env.step(act)
@@ -69,7 +81,10 @@ def analyse(path: str, episodes: int, seed: int, late: int, progress: bool) -> d
             # the turn chosen after seeing step t (none after the last step)
             a = np.abs(actions[t]) if t < steps else np.zeros(N_ROBOTS)
             turning[int((a > TURNING).sum())] += 1
-            dup += bool((env.records[t].seen[:, N_ROBOTS:].sum(axis=0) >= 2).any())
+            rec = env.records[t]
+            seen = rec.seen[:, N_ROBOTS:]
+            dup += bool((seen.sum(axis=0) >= 2).any())
+            hidden += _hidden_share(seen, rec.senders)
     n_late = sum(late_steps)
     return {
         'policy': path,
@@ -85,7 +100,20 @@ def analyse(path: str, episodes: int, seed: int, late: int, progress: bool) -> d
         ].tolist(),
         'late_steps_by_robots_turning': turning.tolist(),
         'late_steps_with_a_landmark_seen_twice': dup,
+        'late_steps_with_a_share_a_watcher_cannot_know': hidden,
+        'keeper_rule_own_vs_team_differs': differ / robot_steps,
     }
+
+
+def _hidden_share(seen: np.ndarray, senders: list[list[int]]) -> bool:
+    """Whether a landmark seen by several robots has a watcher that heard none of the others."""
+    for m in range(seen.shape[1]):
+        watchers = [k for k in range(seen.shape[0]) if seen[k, m]]
+        if len(watchers) >= 2 and any(
+            not any(j in senders[i] for j in watchers if j != i) for i in watchers
+        ):
+            return True
+    return False
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,6 +141,11 @@ def main(argv: list[str] | None = None) -> int:
             '  late steps by robots turning (0, 1, 2, 3):',
             r['late_steps_by_robots_turning'],
             f'; with a landmark seen twice: {r["late_steps_with_a_landmark_seen_twice"]}',
+            f'(a watcher cannot know it: {r["late_steps_with_a_share_a_watcher_cannot_know"]})',
+        )
+        print(
+            '  robot-steps (all, before the last) whose keeper rule differs on the own '
+            f'observation and on the team: {100 * r["keeper_rule_own_vs_team_differs"]:.1f} %'
         )
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1) + '\n')

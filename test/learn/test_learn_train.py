@@ -66,12 +66,16 @@ def test_smoke_run_beats_random(tmp_path: Path) -> None:
     assert (tmp_path / 'smoke' / 'curve.png').stat().st_size > 1000
     # scripts/eval_runs.py reports the same harness figures for the run
     script = Path(__file__).resolve().parents[2] / 'scripts' / 'eval_runs.py'
-    cmd = [sys.executable, str(script), str(tmp_path / 'smoke'), '--episodes', '200']
+    run = str(tmp_path / 'smoke')
+    cmd = [sys.executable, str(script), run, run, '--episodes', '200', '--ensemble']
     done = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
     assert done.returncode == 0, done.stderr
-    line = json.loads(done.stdout)
-    assert line['rate_mean'] == pytest.approx(trained.rate_mean)
-    assert line['val'] == pytest.approx(res.best_val_rate)
+    first, _, both = (json.loads(text) for text in done.stdout.splitlines())
+    assert first['rate_mean'] == pytest.approx(trained.rate_mean)
+    assert first['val'] == pytest.approx(res.best_val_rate)
+    # an ensemble of one actor twice turns as that actor does
+    assert both['run'] == 'ensemble of 2'
+    assert both['rate_mean'] == pytest.approx(trained.rate_mean)
 
 
 def test_deterministic_and_resume_equals_straight_run(tmp_path: Path) -> None:

@@ -259,6 +259,9 @@ def test_misses_script_counts_add_up(tmp_path: Path) -> None:
     assert 0 < r['late_miss_steps'] <= late + 1e-6  # a step may miss several landmarks
     assert sum(hist) == r['episodes_with_late_miss']
     assert sum(r['late_steps_by_robots_turning']) == r['late_miss_steps']
+    # every message arrives in radio-id: a shared landmark is always known to be shared
+    assert r['late_steps_with_a_share_a_watcher_cannot_know'] == 0
+    assert r['keeper_rule_own_vs_team_differs'] == 0.0
 
 
 @pytest.mark.parametrize('mode', ['radio-id', 'radio'])
