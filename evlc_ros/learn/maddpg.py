@@ -161,7 +161,7 @@ class Batch:
         Args:
             source: 'observation': the rule on the robot's own observation, what it could
                 run itself; 'state': it holds by what the whole team sees (the global state,
-                centralised like the critic, so only for training), searching as the first.
+                centralised like the critic, so only for training); both search alike.
         """
         own = self.obs_all[:, 0, :OBS_SIZE].numpy()
         if source == 'observation':

@@ -327,7 +327,10 @@ class SimpleSwingEnv(ParallelEnv):  # type: ignore[misc]  # pettingzoo is untype
         return obs, n_received
 
     def state(self) -> FloatArray:
-        """Global state for centralised critics: positions, angles and the full seen matrix."""
+        """Global state for centralised critics: positions, angles and the full seen matrix.
+
+        :func:`unpack_state` reads the angles and the seen matrix back.
+        """
         last = self.records[-1]
         parts = [
             (self.positions / (geo.FIELD_CM / 2.0)).reshape(-1),
