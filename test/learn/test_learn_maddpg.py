@@ -10,6 +10,7 @@ from evlc_ros.learn.maddpg import (
     ACTOR_IN,
     CRITIC_IN,
     ORDER,
+    Batch,
     Critic,
     Maddpg,
     Replay,
@@ -160,21 +161,22 @@ def test_bc_term_pulls_the_actor_to_the_keeper_rule() -> None:
     teacher = b.teacher()
     np.testing.assert_array_equal(teacher.numpy(), keeper_sweep_actions(own))
     assert set(np.unique(teacher.numpy())) == {-1.0, 0.0, 1.0}
+    assert _bc_gap(b, 'observation', 5.0) < 0.5 * _bc_gap(b, 'observation', 0.0)
 
-    def gap(bc_weight: float) -> float:
-        torch.manual_seed(0)
-        agent = Maddpg(
-            hidden=32, actor_layers=2, critic_layers=2, f_layers=2, predictive=True,
-            lr_actor=3e-3, lr_critic=1e-3, gamma=0.9, tau=0.01, grad_clip=10.0,
-            action_reg=1e-3, f_loss_weight=1.0,
-        )  # fmt: skip
-        for _ in range(150):
-            agent.update(b, bc_weight=bc_weight)
-        with torch.no_grad():
-            act = agent.actor(b.obs_all[:, 0]).squeeze(-1)
-        return float(((act - teacher) ** 2).mean())
 
-    assert gap(5.0) < 0.5 * gap(0.0)
+def _bc_gap(b: Batch, source: str, bc_weight: float) -> float:
+    """Mean squared distance of the actor's turn to the teacher's after 150 updates on ``b``."""
+    torch.manual_seed(0)
+    agent = Maddpg(
+        hidden=32, actor_layers=2, critic_layers=2, f_layers=2, predictive=True,
+        lr_actor=3e-3, lr_critic=1e-3, gamma=0.9, tau=0.01, grad_clip=10.0,
+        action_reg=1e-3, f_loss_weight=1.0,
+    )  # fmt: skip
+    for _ in range(150):
+        agent.update(b, bc_weight=bc_weight, bc_teacher=source)
+    with torch.no_grad():
+        act = agent.actor(b.obs_all[:, 0]).squeeze(-1)
+    return float(((act - b.teacher(source)) ** 2).mean())
 
 
 @pytest.mark.parametrize(('mode', 'equal'), [('radio', True), ('event-vlc', False)])
@@ -192,22 +194,7 @@ def test_state_teacher_is_the_rule_with_every_message(mode: str, equal: bool) ->
 
 def test_bc_with_the_state_teacher_clones_it() -> None:
     b = sample(_replay_of_episodes('event-vlc', episodes=8), np.random.default_rng(6), 128)
-    team = b.teacher('state')
-
-    def gap(bc_weight: float) -> float:
-        torch.manual_seed(0)
-        agent = Maddpg(
-            hidden=32, actor_layers=2, critic_layers=2, f_layers=2, predictive=True,
-            lr_actor=3e-3, lr_critic=1e-3, gamma=0.9, tau=0.01, grad_clip=10.0,
-            action_reg=1e-3, f_loss_weight=1.0,
-        )  # fmt: skip
-        for _ in range(150):
-            agent.update(b, bc_weight=bc_weight, bc_teacher='state')
-        with torch.no_grad():
-            act = agent.actor(b.obs_all[:, 0]).squeeze(-1)
-        return float(((act - team) ** 2).mean())
-
-    assert gap(5.0) < 0.5 * gap(0.0)
+    assert _bc_gap(b, 'state', 5.0) < 0.5 * _bc_gap(b, 'state', 0.0)
 
 
 def _replay_of_episodes(mode: str = 'radio-id', episodes: int = 4) -> Replay:
