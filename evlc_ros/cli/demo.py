@@ -266,8 +266,8 @@ def main(argv: list[str] | None = None) -> int:
     check_graph_arguments(p, opts)
     if opts.robots != N_ROBOTS or opts.landmarks != N_LANDMARKS:
         print(f'evlc-demo: the shipped policies are for {N_ROBOTS} robots and {N_LANDMARKS} '
-              f'landmarks (observation layout v1); {opts.robots} robots and {opts.landmarks} '
-              'landmarks are refused', file=sys.stderr)  # fmt: skip
+              f'landmarks (observation layouts v1 and v3); {opts.robots} robots and '
+              f'{opts.landmarks} landmarks are refused', file=sys.stderr)  # fmt: skip
         return 2
     # Absolute: the nodes run in the repository root, whatever the directory it is called from.
     out = Path(opts.out).resolve()

@@ -31,12 +31,22 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from evlc_ros.swing.layout import LAYOUT_VERSION, N_ROBOTS, OBS_SIZE, FloatArray, Mode
+from evlc_ros.swing.layout import (
+    LAYOUT_FRAMES,
+    LAYOUT_VERSION,
+    N_ROBOTS,
+    OBS_SIZE,
+    FloatArray,
+    Mode,
+    obs_size,
+    observation_for,
+)
 
 FORMAT = 'evlc-swing-policy'
 FORMAT_VERSION = 2
 #: Versions :func:`load_policy` reads; one actor is still written as version 1.
 READ_VERSIONS = (1, 2)
+#: Input size of the actors this version writes (a policy of an older layout takes fewer).
 ACTOR_IN = OBS_SIZE + N_ROBOTS
 AGENTS = tuple(f'robot_{k}' for k in range(N_ROBOTS))
 F32 = npt.NDArray[np.float32]
@@ -189,6 +199,8 @@ class SwingPolicy:
         self.metadata = dict(metadata)
         self.mode = Mode(self.metadata['mode'])
         self.layout_version = int(self.metadata['layout_version'])
+        #: The values of an observation this policy reads (its layout's; the newest frames).
+        self.obs_size = obs_size(self.layout_version)
         # What evlc_msgs/ActivePolicy reports: the weights file and its checksum.
         self.weights_path = weights_path
         self.sha256 = str(self.metadata.get('weights_sha256', ''))
@@ -210,8 +222,14 @@ class SwingPolicy:
         return out / np.float32(len(self.members))
 
     def act_batch(self, obs: F32, robot_ids: Sequence[int] | npt.NDArray[np.int64]) -> F32:
-        """(B, OBS_SIZE) observations, (B,) robot ids -> (B,) turns in [-1, 1]."""
-        obs = np.asarray(obs, dtype=np.float32).reshape(-1, OBS_SIZE)
+        """(B, OBS_SIZE) observations, (B,) robot ids -> (B,) turns in [-1, 1].
+
+        A policy of an older layout reads the observation's newest frames (its own layout's
+        values); observations of that layout itself are accepted too.
+        """
+        obs = observation_for(
+            np.atleast_2d(np.asarray(obs, dtype=np.float32)), self.layout_version
+        )
         ids = np.asarray(robot_ids, dtype=np.int64).reshape(-1)
         if len(ids) != len(obs) or (ids < 0).any() or (ids >= N_ROBOTS).any():
             raise ValueError(f'need one robot id in 0..{N_ROBOTS - 1} per observation')
@@ -225,7 +243,7 @@ class SwingPolicy:
             ValueError: wrong observation size or non-finite values, robot id out of range.
         """
         o = np.asarray(obs, dtype=np.float32).reshape(-1)
-        if o.shape != (OBS_SIZE,):
+        if o.shape not in {(OBS_SIZE,), (self.obs_size,)}:
             raise ValueError(f'observation must have {OBS_SIZE} values, got {o.shape[0]}')
         if not np.isfinite(o).all():
             raise ValueError('observation has non-finite values')
@@ -263,10 +281,12 @@ def _check_shapes(shapes: Any) -> list[list[int]]:
 
 
 def _check_layers(
-    tensors: Mapping[str, npt.NDArray[Any]], shapes: list[list[int]], prefix: str = ''
+    tensors: Mapping[str, npt.NDArray[Any]],
+    shapes: list[list[int]],
+    prefix: str = '',
+    width: int = ACTOR_IN,
 ) -> list[tuple[F32, F32]]:
     layers = []
-    width = ACTOR_IN
     for k, shape in enumerate(shapes):
         w, b = tensors[f'{prefix}l{k}.weight'], tensors[f'{prefix}l{k}.bias']
         if list(w.shape) != list(shape) or b.shape != (shape[0],):
@@ -296,7 +316,8 @@ def load_policy(
     Args:
         path: the ``.json``, the ``.safetensors`` or their common stem.
         expected_mode: the robot's communication mode; None accepts any.
-        expected_layout: the observation layout version the robot builds.
+        expected_layout: the observation layout version the robot builds; a policy of an
+            older released layout is accepted, since it reads the newest frames of it.
 
     Raises:
         PolicyError: missing or unreadable files, wrong format, layout or mode, checksum
@@ -323,11 +344,18 @@ def load_policy(
             f'{meta_path}: format {meta.get("format")!r} v{version!r}, expected {FORMAT!r} '
             f'v{" or v".join(map(str, READ_VERSIONS))}'
         )
-    if meta.get('layout_version') != expected_layout:
+    layout = meta.get('layout_version')
+    if not (
+        type(layout) is int
+        and layout in LAYOUT_FRAMES
+        and expected_layout in LAYOUT_FRAMES
+        and LAYOUT_FRAMES[layout] <= LAYOUT_FRAMES[expected_layout]
+    ):
         raise PolicyError(
-            f'{meta_path}: trained for observation layout v{meta.get("layout_version")}, '
+            f'{meta_path}: trained for observation layout v{layout}, '
             f'this robot builds v{expected_layout}'
         )
+    actor_in = obs_size(layout) + N_ROBOTS
     try:
         mode = Mode(str(meta.get('mode')))
     except ValueError as exc:
@@ -357,8 +385,8 @@ def load_policy(
     except (SafetensorError, OSError, ValueError) as exc:
         raise PolicyError(f'{weights}: not a readable safetensors file: {exc}') from exc
     net = meta.get('network')
-    if not isinstance(net, dict) or net.get('input_size') != ACTOR_IN:
-        raise PolicyError(f'{meta_path}: network input size must be {ACTOR_IN}')
+    if not isinstance(net, dict) or net.get('input_size') != actor_in:
+        raise PolicyError(f'{meta_path}: network input size must be {actor_in} (layout v{layout})')
     n = net.get('members', 1)
     if not isinstance(n, int) or isinstance(n, bool) or n < 1 or (version == 1 and n != 1):
         raise PolicyError(
@@ -375,7 +403,7 @@ def load_policy(
         raise PolicyError(
             f'weights hold tensors {sorted(tensors)}, metadata describes {sorted(expected)}'
         )
-    members = [_check_layers(tensors, shapes, _prefix(j, n)) for j in range(n)]
+    members = [_check_layers(tensors, shapes, _prefix(j, n), actor_in) for j in range(n)]
     return SwingPolicy(members, meta, weights)
 
 

@@ -25,6 +25,7 @@ import numpy as np
 
 from evlc_ros.loop.step import Phases, layout_index
 from evlc_ros.swing.layout import (
+    LAYOUT_VERSION,
     N_ROBOTS,
     FloatArray,
     Mode,
@@ -138,7 +139,7 @@ class StepAssembler:
         Args:
             robot: this robot's number, 1..n_robots.
             mode: communication mode.
-            n_robots: robots in the run; layout v1 holds exactly N_ROBOTS.
+            n_robots: robots in the run; layout v3 holds exactly N_ROBOTS.
             seed: run seed for the radio order.
             grace_ns: real-time fallback: build with what arrived once the clock passes
                 ``exchange_end + grace_ns`` (>= 0).
@@ -150,7 +151,9 @@ class StepAssembler:
             ValueError: robot out of range, another robot count than the layout's, negative grace.
         """
         if n_robots != N_ROBOTS:
-            raise ValueError(f'observation layout v1 holds {N_ROBOTS} robots, not {n_robots}')
+            raise ValueError(
+                f'observation layout v{LAYOUT_VERSION} holds {N_ROBOTS} robots, not {n_robots}'
+            )
         if not 1 <= robot <= n_robots:
             raise ValueError(f'robot must be in 1..{n_robots}, got {robot}')
         if grace_ns < 0:

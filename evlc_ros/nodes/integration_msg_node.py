@@ -40,7 +40,7 @@ class IntegrationConfig:
     robot_id: int = param(1, 'this robot number, 1..n_robots (its sender ID)', min_value=1,
                           max_value=16, read_only=True)  # fmt: skip
     mode: str = param('event-vlc', 'communication mode', choices=MODES, read_only=True)
-    n_robots: int = param(N_ROBOTS, 'robots in the run (observation layout v1: 3)',
+    n_robots: int = param(N_ROBOTS, 'robots in the run (observation layout v3: 3)',
                           min_value=1, max_value=16, read_only=True)  # fmt: skip
     seed: int = param(0, 'run seed of the radio mode message order (with episode, step, robot)',
                       min_value=0, max_value=2**31 - 1)  # fmt: skip

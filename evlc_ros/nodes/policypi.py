@@ -34,11 +34,12 @@ from evlc_ros.ros.qos import LATCHED
 from evlc_ros.swing.layout import (
     ANGLE_MAX_DEG,
     ANGLE_MIN_DEG,
+    LAYOUT_FRAMES,
     LAYOUT_VERSION,
     MAX_TURN_DEG,
     N_ROBOTS,
-    OBS_SIZE,
     Mode,
+    obs_size,
     own_angle_of,
 )
 from evlc_ros.swing.policies import SweepPolicy
@@ -222,15 +223,17 @@ class PolicyPiNode(Node):
 
     @staticmethod
     def _accept(msg: Any, layout_version: int, mode: str) -> np.ndarray:
-        if int(msg.layout_version) != layout_version:
-            raise ValueError(
-                f'observation layout v{msg.layout_version}, the policy reads v{layout_version}'
-            )
+        # A policy of an older layout reads the newest frames of a newer observation.
+        got = int(msg.layout_version)
+        if got not in LAYOUT_FRAMES or LAYOUT_FRAMES[got] < LAYOUT_FRAMES[layout_version]:
+            raise ValueError(f'observation layout v{got}, the policy reads v{layout_version}')
         if msg.mode != mode:
             raise ValueError(f'observation mode {msg.mode!r}, the policy runs {mode!r}')
         obs = np.asarray(msg.values, dtype=np.float32)
-        if obs.shape != (OBS_SIZE,):
-            raise ValueError(f'observation has {obs.size} values, layout v1 has {OBS_SIZE}')
+        if obs.shape != (obs_size(got),):
+            raise ValueError(
+                f'observation has {obs.size} values, layout v{got} has {obs_size(got)}'
+            )
         if not np.isfinite(obs).all():
             raise ValueError('observation has non-finite values')
         return obs

@@ -13,6 +13,11 @@ Observation of one robot = ``HISTORY`` frames, newest first, each ``FRAME_SIZE``
 
 Frames before the first step of an episode are all zeros (nothing seen, nothing received).
 Slot ordering depends on the communication mode (see :func:`swing_frame` and docs/swing.md).
+
+Layout versions differ only in how many frames they hold (:data:`LAYOUT_FRAMES`): v1 three, v3
+six (v2 was an experiment, never released). Since frames are newest first, an older layout's
+observation is the first :func:`obs_size` values of a newer one, so a robot building v3 still
+runs a v1 policy (:func:`observation_for`).
 """
 
 from __future__ import annotations
@@ -25,12 +30,14 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 3
 
 N_ROBOTS = 3
 N_LANDMARKS = 3
 N_OTHERS = N_ROBOTS - 1
-HISTORY = 3
+HISTORY = 6
+#: Frames of each released layout version (the frame itself is the same in all of them).
+LAYOUT_FRAMES = {1: 3, LAYOUT_VERSION: HISTORY}
 LANDMARK_NAMES = ('red', 'green', 'blue')
 
 ANGLE_MIN_DEG = 0.0
@@ -51,6 +58,15 @@ SIGHTING_SIZE = 2
 MESSAGE_SIZE = 2 + N_LANDMARKS + N_ROBOTS
 FRAME_SIZE = OWN_SIZE + N_OTHERS * (SIGHTING_SIZE + MESSAGE_SIZE)
 OBS_SIZE = HISTORY * FRAME_SIZE
+
+
+def obs_size(layout_version: int) -> int:
+    """Observation size of a released layout version; ValueError for an unknown one."""
+    if layout_version not in LAYOUT_FRAMES:
+        known = ', '.join(f'v{v}' for v in LAYOUT_FRAMES)
+        raise ValueError(f'unknown observation layout v{layout_version} (known: {known})')
+    return LAYOUT_FRAMES[layout_version] * FRAME_SIZE
+
 
 # Offsets inside one frame.
 OWN_ANGLE = 0
@@ -289,3 +305,21 @@ def received_landmarks_of(obs: FloatArray, step: int = 0) -> int:
                 if obs[base + MSG_LANDMARKS + i] > 0.5:
                     mask |= 1 << i
     return mask
+
+
+def observation_for(obs: FloatArray, layout_version: int) -> FloatArray:
+    """The observation of layout ``layout_version`` within a newer one (its newest frames).
+
+    Args:
+        obs: (..., n) observations of a released layout holding at least as many frames.
+        layout_version: the layout wanted (e.g. the one a policy was trained for).
+
+    Raises:
+        ValueError: an unknown layout, or ``obs`` holds fewer frames than it needs.
+    """
+    n = obs_size(layout_version)
+    if obs.shape[-1] not in {obs_size(v) for v in LAYOUT_FRAMES} or obs.shape[-1] < n:
+        raise ValueError(
+            f'{obs.shape[-1]} values are not an observation that holds layout v{layout_version}'
+        )
+    return obs[..., :n]

@@ -81,7 +81,7 @@ def test_harness_policy(saved: Path) -> None:
 
 def test_act_rejects_bad_input(saved: Path) -> None:
     pol = load_policy(saved)
-    with pytest.raises(ValueError, match='72 values'):
+    with pytest.raises(ValueError, match=f'{OBS_SIZE} values'):
         pol.act(np.zeros(10, dtype=np.float32), 0)
     with pytest.raises(ValueError, match='non-finite'):
         pol.act(np.full(OBS_SIZE, np.nan, dtype=np.float32), 0)
@@ -109,9 +109,14 @@ def test_missing_files(tmp_path: Path, saved: Path) -> None:
 def test_wrong_mode_and_layout(saved: Path) -> None:
     with pytest.raises(PolicyError, match=r"trained for mode 'radio'.*runs 'event-vlc'"):
         load_policy(saved, expected_mode='event-vlc')
-    with pytest.raises(PolicyError, match='layout v1, this robot builds v2'):
-        load_policy(saved, expected_layout=2)
+    with pytest.raises(PolicyError, match=f'layout v{LAYOUT_VERSION}, this robot builds v1'):
+        load_policy(saved, expected_layout=1)  # a v1 robot has too few frames for it
     meta = _meta(saved)
+    meta['layout_version'] = 2  # never released
+    _write(saved, meta)
+    with pytest.raises(PolicyError, match='layout v2, this robot builds v3'):
+        load_policy(saved)
+    meta['layout_version'] = LAYOUT_VERSION
     meta['mode'] = 'carrier-pigeon'
     _write(saved, meta)
     with pytest.raises(PolicyError, match='unknown mode'):
@@ -252,6 +257,24 @@ def test_shipped_policies_load_and_play(mode: str) -> None:
         assert command[command.index('--config') + 1] == f'config/train/{mode}.yaml'
     # A few test episodes replay the recorded evaluation's level (same seeds).
     assert evaluate(pol, mode, episodes=20).rate_mean > 0.9
+
+
+def test_a_layout_v1_policy_reads_the_newest_frames_of_a_v3_observation() -> None:
+    # The ablation policies were trained on layout v1 (three frames) and are kept as they are.
+    pol = load_policy(ROOT / 'policies' / 'ablations' / 'event-vlc-full.json')
+    assert (pol.layout_version, pol.obs_size) == (1, 72)
+    assert OBS_SIZE == 144
+    obs = np.random.default_rng(4).uniform(-1, 1, (5, OBS_SIZE)).astype(np.float32)
+    ids = [0, 1, 2, 0, 1]
+    v1 = pol.act_batch(obs[:, :72], ids)
+    np.testing.assert_array_equal(pol.act_batch(obs, ids), v1)
+    # changing only the older frames, which a v1 robot never had, changes nothing
+    other = obs.copy()
+    other[:, 72:] = 0.0
+    np.testing.assert_array_equal(pol.act_batch(other, ids), v1)
+    assert pol.act(obs[1], 1) == pytest.approx(float(v1[1]), abs=1e-7)
+    with pytest.raises(ValueError, match='100 values'):
+        pol.act_batch(np.zeros((1, 100), np.float32), [0])
 
 
 def _ensemble(tmp_path: Path, n: int = 3) -> tuple[Path, list[Actor]]:

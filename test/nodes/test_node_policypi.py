@@ -148,7 +148,8 @@ def test_commands_and_hot_swaps(rclpy_context: Any, tmp_path: Path) -> None:
     try:
         assert loop.active[-1].path == str(SHIPPED.with_suffix('.safetensors'))
         assert loop.active[-1].sha256 == a.sha256
-        assert (loop.active[-1].mode, loop.active[-1].layout_version) == ('event-vlc', 1)
+        assert (loop.active[-1].mode, loop.active[-1].layout_version) == ('event-vlc', 3)
+        assert (a.layout_version, b.layout_version) == (3, 1)  # the swaps cross layouts
         for o in obs[:3]:
             assert loop.act(o) == pytest.approx(_expected(a, o), abs=1e-9)
 
@@ -201,11 +202,12 @@ def test_commands_and_hot_swaps(rclpy_context: Any, tmp_path: Path) -> None:
         loop.send(obs[0], layout=LAYOUT_VERSION + 1)
         loop.send(obs[0], mode='radio')
         loop.send(obs[0][:10])
+        loop.send(obs[0][:72], layout=1)  # a v1 robot's three frames: too few for a v3 policy
         assert loop.act(obs[1]) == pytest.approx(_expected(a, obs[1]), abs=1e-9)
         assert len(loop.commands) == n + 1
-        loop.wait(lambda: loop.diag.num('policypi', 'refused_observations') == 3, 'diagnostics')
+        loop.wait(lambda: loop.diag.num('policypi', 'refused_observations') == 4, 'diagnostics')
         assert loop.diag.num('policypi', 'refused_swaps') == 4
-        assert 'layout v2' in proc.output()
+        assert f'observation layout v{LAYOUT_VERSION + 1}, the policy reads v3' in proc.output()
 
         # the scripted fallback backend, then back
         assert loop.set('backend', 'sweep').successful

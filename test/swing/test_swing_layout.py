@@ -25,9 +25,28 @@ def test_sizes_add_up() -> None:
     assert lay.OWN_SIZE == 4
     assert lay.MESSAGE_SIZE == 8
     assert FRAME_SIZE == 4 + 2 * 2 + 2 * 8 == 24
-    assert OBS_SIZE == 3 * 24
+    assert OBS_SIZE == 6 * 24
     assert lay.PAYLOAD_BITS == 28
-    assert isinstance(lay.LAYOUT_VERSION, int)
+    assert lay.LAYOUT_VERSION == 3
+    assert lay.LAYOUT_FRAMES == {1: 3, 3: 6}
+    assert [lay.obs_size(v) for v in (1, 3)] == [72, OBS_SIZE]
+    with pytest.raises(ValueError, match=r'unknown observation layout v2 \(known: v1, v3\)'):
+        lay.obs_size(2)
+
+
+def test_older_layout_is_the_newest_frames() -> None:
+    # A v1 policy on a robot that builds v3 reads the three newest frames: exactly the
+    # observation a v1 robot would have built from the same frames.
+    frames = [swing_frame('radio', 1, 10.0 * k, k % 8) for k in range(8)]
+    v3 = lay.build_observation(frames)
+    v1 = np.concatenate(frames[:-4:-1])
+    assert np.array_equal(lay.observation_for(v3, 1), v1)
+    assert np.array_equal(lay.observation_for(v3[None], 3), v3[None])
+    assert np.array_equal(lay.observation_for(v1, 1), v1)
+    with pytest.raises(ValueError, match='72 values are not an observation that holds layout v3'):
+        lay.observation_for(v1, 3)
+    with pytest.raises(ValueError, match='100 values'):
+        lay.observation_for(np.zeros(100, np.float32), 1)
 
 
 def test_payload_bits_round_trip_and_quantise() -> None:
@@ -127,14 +146,16 @@ def test_history_newest_first_zero_padded() -> None:
     assert obs.shape == (OBS_SIZE,)
     assert np.array_equal(obs[:FRAME_SIZE], f1)
     assert not obs[FRAME_SIZE:].any()
-    f2, f3, f4 = (swing_frame('none', 0, a, 2) for a in (36.0, 54.0, 72.0))
-    for f in (f2, f3):
+    later = [swing_frame('none', 0, a, 2) for a in (36.0, 54.0, 72.0, 90.0, 108.0, 126.0)]
+    for f in later[:-1]:
         h.push(f)
-    obs = h.push(f4)
-    assert np.array_equal(obs, np.concatenate([f4, f3, f2]))
-    assert lay.own_angle_of(obs) == pytest.approx(72.0)
-    assert lay.own_angle_of(obs, 2) == pytest.approx(36.0)
-    assert np.array_equal(lay.build_observation([f1, f2, f3, f4]), obs)
+    obs = h.push(later[-1])
+    # HISTORY frames, newest first: f1 has dropped out
+    assert np.array_equal(obs, np.concatenate(later[::-1]))
+    assert lay.own_angle_of(obs) == pytest.approx(126.0)
+    assert lay.own_angle_of(obs, step=5) == pytest.approx(36.0)
+    assert lay.own_angle_of(obs, 2) == pytest.approx(90.0)
+    assert np.array_equal(lay.build_observation([f1, *later]), obs)
     h.clear()
     assert not h.observation().any()
     with pytest.raises(ValueError, match='shape'):
