@@ -185,6 +185,7 @@ def _checkpoint(
 ) -> None:
     data = {
         'config': cfg.to_dict(),
+        'layout_version': LAYOUT_VERSION,
         'agent': agent.state_dict(),
         'buffer': buf.arrays(),
         'buffer_next': buf.next,
@@ -220,6 +221,13 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
             data = torch.load(ckpt, weights_only=True)
         except Exception as exc:  # torch raises pickle's, zip's and its own errors here
             raise ValueError(f'{ckpt} is not a readable checkpoint: {exc}') from exc
+        # Checkpoints before layout v3 have no version: they are v1 (three frames).
+        layout = int(data.get('layout_version', 1))
+        if layout != LAYOUT_VERSION:
+            raise ValueError(
+                f'{ckpt} was made with observation layout v{layout}, this code builds '
+                f'v{LAYOUT_VERSION}: its replay buffer and networks do not fit; start a new run'
+            )
         saved = TrainConfig.from_dict(data['config'])
         # Only the length, the folder (a copied run), logging, progress and what chooses the
         # kept actor (validation size, the averaged actor) may change: none alters training.

@@ -16,6 +16,7 @@ from evlc_ros.learn.config import TrainConfig
 from evlc_ros.learn.policy_file import load_policy
 from evlc_ros.learn.train import VAL_SEED, main, make_agent, read_log, train, validate
 from evlc_ros.swing.harness import EVAL_SEED, evaluate
+from evlc_ros.swing.layout import LAYOUT_VERSION
 from evlc_ros.swing.policies import RandomPolicy
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -96,6 +97,20 @@ def test_resume_refuses_a_changed_config(tmp_path: Path) -> None:
     train(_tiny(tmp_path / 'a', episodes=16))
     with pytest.raises(ValueError, match='lr_actor'):
         train(_tiny(tmp_path / 'a', lr_actor=0.1), resume=True)
+
+
+def test_resume_refuses_a_checkpoint_of_another_layout(tmp_path: Path) -> None:
+    out = tmp_path / 'a'
+    train(_tiny(out, episodes=16))
+    ckpt = out / 'checkpoint.pt'
+    data = torch.load(ckpt, weights_only=True)
+    assert data['layout_version'] == LAYOUT_VERSION
+    del data['layout_version']  # as the checkpoints of layout v1 were written
+    torch.save(data, ckpt)
+    with pytest.raises(
+        ValueError, match=f'observation layout v1, this code builds v{LAYOUT_VERSION}'
+    ):
+        train(_tiny(out, episodes=32), resume=True)
 
 
 def test_resume_from_a_corrupt_checkpoint_is_a_value_error(tmp_path: Path) -> None:
