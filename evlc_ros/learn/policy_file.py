@@ -32,7 +32,6 @@ import numpy as np
 import numpy.typing as npt
 
 from evlc_ros.swing.layout import (
-    LAYOUT_FRAMES,
     LAYOUT_VERSION,
     N_ROBOTS,
     OBS_SIZE,
@@ -40,6 +39,7 @@ from evlc_ros.swing.layout import (
     Mode,
     obs_size,
     observation_for,
+    reads,
 )
 
 FORMAT = 'evlc-swing-policy'
@@ -345,12 +345,7 @@ def load_policy(
             f'v{" or v".join(map(str, READ_VERSIONS))}'
         )
     layout = meta.get('layout_version')
-    if not (
-        type(layout) is int
-        and layout in LAYOUT_FRAMES
-        and expected_layout in LAYOUT_FRAMES
-        and LAYOUT_FRAMES[layout] <= LAYOUT_FRAMES[expected_layout]
-    ):
+    if not reads(layout, expected_layout):
         raise PolicyError(
             f'{meta_path}: trained for observation layout v{layout}, '
             f'this robot builds v{expected_layout}'

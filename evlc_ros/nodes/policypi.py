@@ -34,13 +34,13 @@ from evlc_ros.ros.qos import LATCHED
 from evlc_ros.swing.layout import (
     ANGLE_MAX_DEG,
     ANGLE_MIN_DEG,
-    LAYOUT_FRAMES,
     LAYOUT_VERSION,
     MAX_TURN_DEG,
     N_ROBOTS,
     Mode,
     obs_size,
     own_angle_of,
+    reads,
 )
 from evlc_ros.swing.policies import SweepPolicy
 
@@ -225,7 +225,7 @@ class PolicyPiNode(Node):
     def _accept(msg: Any, layout_version: int, mode: str) -> np.ndarray:
         # A policy of an older layout reads the newest frames of a newer observation.
         got = int(msg.layout_version)
-        if got not in LAYOUT_FRAMES or LAYOUT_FRAMES[got] < LAYOUT_FRAMES[layout_version]:
+        if not reads(layout_version, got):
             raise ValueError(f'observation layout v{got}, the policy reads v{layout_version}')
         if msg.mode != mode:
             raise ValueError(f'observation mode {msg.mode!r}, the policy runs {mode!r}')

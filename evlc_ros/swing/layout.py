@@ -26,6 +26,7 @@ import enum
 from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TypeGuard
 
 import numpy as np
 import numpy.typing as npt
@@ -66,6 +67,21 @@ def obs_size(layout_version: int) -> int:
         known = ', '.join(f'v{v}' for v in LAYOUT_FRAMES)
         raise ValueError(f'unknown observation layout v{layout_version} (known: {known})')
     return LAYOUT_FRAMES[layout_version] * FRAME_SIZE
+
+
+def reads(policy_layout: object, observation_layout: object) -> TypeGuard[int]:
+    """Whether a policy of one layout version can run on observations of another.
+
+    True when both are released versions and the observation holds at least the policy's frames
+    (it then reads the newest ones, :func:`observation_for`); so ``policy_layout`` is an int.
+    """
+    return (
+        type(policy_layout) is int
+        and type(observation_layout) is int
+        and policy_layout in LAYOUT_FRAMES
+        and observation_layout in LAYOUT_FRAMES
+        and LAYOUT_FRAMES[policy_layout] <= LAYOUT_FRAMES[observation_layout]
+    )
 
 
 # Offsets inside one frame.

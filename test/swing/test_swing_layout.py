@@ -32,6 +32,9 @@ def test_sizes_add_up() -> None:
     assert [lay.obs_size(v) for v in (1, 3)] == [72, OBS_SIZE]
     with pytest.raises(ValueError, match=r'unknown observation layout v2 \(known: v1, v3\)'):
         lay.obs_size(2)
+    # (policy's layout, observation's layout): older policies run on newer observations only
+    assert [lay.reads(p, o) for p, o in ((1, 1), (1, 3), (3, 3), (3, 1))] == [1, 1, 1, 0]
+    assert not any(lay.reads(p, o) for p, o in ((2, 3), (1, 2), ('1', 3), (True, 3), (None, 3)))
 
 
 def test_older_layout_is_the_newest_frames() -> None:
