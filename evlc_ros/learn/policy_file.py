@@ -283,8 +283,8 @@ def _check_shapes(shapes: Any) -> list[list[int]]:
 def _check_layers(
     tensors: Mapping[str, npt.NDArray[Any]],
     shapes: list[list[int]],
-    prefix: str = '',
-    width: int = ACTOR_IN,
+    prefix: str,
+    width: int,
 ) -> list[tuple[F32, F32]]:
     layers = []
     for k, shape in enumerate(shapes):
