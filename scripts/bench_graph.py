@@ -41,6 +41,15 @@ def env_result(mode: str, episodes: int, seed: int) -> dict[str, float]:
     return {'rate_mean': res.rate_mean, 'rate_se': res.rate_se, 'steps_mean': res.steps_mean}
 
 
+def _z_cell(g: dict[str, float], e: dict[str, float]) -> str:
+    """The graph's rate minus the env's in combined standard errors; both exact: equal or not."""
+    diff = g['rate_mean'] - e['rate_mean']
+    se = float(np.hypot(g['rate_se'], e['rate_se']))
+    if se > 0:
+        return f'{diff / se:+.2f}'
+    return 'equal (both se 0)' if diff == 0 else f'{100 * diff:+.2f} points (both se 0)'
+
+
 def main() -> int:
     """Run every mode on the graph and in the env; print the table."""
     from tqdm import tqdm
@@ -89,13 +98,12 @@ def main() -> int:
     )
     print('|---|---|---|---|---|---|---|---|---|')
     for mode, g, e in rows:
-        se = float(np.hypot(g['rate_se'], e['rate_se']))
-        z = (g['rate_mean'] - e['rate_mean']) / se if se > 0 else float('nan')
-        comm = 100 * g['comm_success'] if mode == 'event-vlc' else float('nan')
+        # only event-VLC decodes LEDs; the other modes' links are the env's radio
+        comm = f'{100 * g["comm_success"]:.2f}' if mode == 'event-vlc' else '-'
         print(
             f'| {mode} | {100 * g["rate_mean"]:.2f} ± {100 * g["rate_se"]:.2f} | '
-            f'{100 * e["rate_mean"]:.2f} ± {100 * e["rate_se"]:.2f} | {z:+.2f} | '
-            f'{g["steps_to_all_mean"]:.2f} | {e["steps_mean"]:.2f} | {comm:.2f} | '
+            f'{100 * e["rate_mean"]:.2f} ± {100 * e["rate_se"]:.2f} | {_z_cell(g, e)} | '
+            f'{g["steps_to_all_mean"]:.2f} | {e["steps_mean"]:.2f} | {comm} | '
             f'{100 * g["obs_equal"]:.2f} | {g["wall_ms_mean"]:.0f} |'
         )
     (out / 'table.json').write_text(json.dumps(

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from evlc_ros.learn.maddpg import ACTOR_IN, Actor
 from evlc_ros.learn.policy_file import (
@@ -254,7 +255,12 @@ def test_shipped_policies_load_and_play(mode: str) -> None:
     for member in training.get('members', [training]):  # an ensemble records each run's
         command = member['command'].split()
         assert command[0] == 'evlc-train'
-        assert command[command.index('--config') + 1] == f'config/train/{mode}.yaml'
+        # The command names a config of this repository that trains this mode (event-vlc's is
+        # the ablation config without the VLC reward, docs/results.md section 9.11).
+        config = ROOT / command[command.index('--config') + 1]
+        assert config.parent == ROOT / 'config' / 'train'
+        assert yaml.safe_load(config.read_text())['mode'] == mode
+        assert member['config']['mode'] == mode
     # A few test episodes replay the recorded evaluation's level (same seeds).
     assert evaluate(pol, mode, episodes=20).rate_mean > 0.9
 
