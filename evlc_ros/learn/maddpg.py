@@ -112,7 +112,7 @@ class Replay:
         act: npt.NDArray[np.float32],
         rew: npt.NDArray[np.float32],
     ) -> None:
-        """Add one episode: obs (21, 3, 72), state (21, S), act (20, 3), rew (20, 3)."""
+        """Add one episode: obs (21, 3, OBS_SIZE), state (21, S), act (20, 3), rew (20, 3)."""
         k = self.next
         self.obs[k], self.state[k], self.act[k], self.rew[k] = obs, state, act, rew
         self.next = (k + 1) % self.capacity

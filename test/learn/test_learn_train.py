@@ -16,7 +16,7 @@ from evlc_ros.learn.config import TrainConfig
 from evlc_ros.learn.policy_file import load_policy
 from evlc_ros.learn.train import VAL_SEED, main, make_agent, read_log, train, validate
 from evlc_ros.swing.harness import EVAL_SEED, evaluate
-from evlc_ros.swing.layout import LAYOUT_VERSION
+from evlc_ros.swing.layout import LAYOUT_VERSION, obs_size
 from evlc_ros.swing.policies import RandomPolicy
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -105,12 +105,29 @@ def test_resume_refuses_a_checkpoint_of_another_layout(tmp_path: Path) -> None:
     ckpt = out / 'checkpoint.pt'
     data = torch.load(ckpt, weights_only=True)
     assert data['layout_version'] == LAYOUT_VERSION
-    del data['layout_version']  # as the checkpoints of layout v1 were written
+    # As the checkpoints of layout v1 were written: no version, three frames a robot.
+    del data['layout_version']
+    obs = data['buffer']['obs']
+    data['buffer']['obs'] = obs[..., : obs_size(1)].clone()
     torch.save(data, ckpt)
     with pytest.raises(
         ValueError, match=f'observation layout v1, this code builds v{LAYOUT_VERSION}'
     ):
         train(_tiny(out, episodes=32), resume=True)
+    data['buffer']['obs'] = obs[..., :100].clone()
+    torch.save(data, ckpt)
+    with pytest.raises(ValueError, match='layout of 100 values a robot'):
+        train(_tiny(out, episodes=32), resume=True)
+
+
+def test_resume_reads_the_layout_of_a_checkpoint_without_a_version(tmp_path: Path) -> None:
+    # The first layout-v3 runs were checkpointed before checkpoints recorded their layout.
+    train(_tiny(tmp_path / 'a', episodes=16))
+    ckpt = tmp_path / 'a' / 'checkpoint.pt'
+    data = torch.load(ckpt, weights_only=True)
+    del data['layout_version']
+    torch.save(data, ckpt)
+    assert train(_tiny(tmp_path / 'a', episodes=32), resume=True).episodes == 32
 
 
 def test_resume_from_a_corrupt_checkpoint_is_a_value_error(tmp_path: Path) -> None:
