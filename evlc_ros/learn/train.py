@@ -38,7 +38,7 @@ from evlc_ros.learn.maddpg import ACTOR_IN, EYE, STEPS, Maddpg, Replay, sample
 from evlc_ros.learn.policy_file import SwingPolicy, save_policy
 from evlc_ros.swing.env import AGENTS, SimpleSwingEnv, SwingConfig
 from evlc_ros.swing.harness import EvalResult, evaluate
-from evlc_ros.swing.layout import LAYOUT_FRAMES, LAYOUT_VERSION, N_ROBOTS, OBS_SIZE, Mode, obs_size
+from evlc_ros.swing.layout import LAYOUT_VERSION, N_ROBOTS, OBS_SIZE, Mode, version_of_size
 
 VAL_SEED = 2_000_000
 TRAIN_SEED_BASE = 10_000_000
@@ -198,18 +198,17 @@ def _checkpoint(
     os.replace(tmp, path)  # a run killed mid-write keeps the previous checkpoint
 
 
-def _checkpoint_layout(data: dict[str, Any]) -> str:
-    """The observation layout a checkpoint was made with, as 'v<N>'.
+def _checkpoint_layout(data: dict[str, Any]) -> tuple[int | None, int]:
+    """The observation layout version a checkpoint was made with, and its observation width.
 
-    Checkpoints written before they recorded it (all of layout v1, and the first layout-v3 runs,
-    trained in the experiment branch) are judged by the width of their replay buffer's
-    observations.
+    Checkpoints written before they recorded the version (all of layout v1, and the first
+    layout-v3 runs, trained in the experiment branch) are judged by the width of their replay
+    buffer's observations. The version is None where that width is no released layout's.
     """
-    if 'layout_version' in data:
-        return f'v{int(data["layout_version"])}'
     width = int(data['buffer']['obs'].shape[-1])
-    known = [v for v in LAYOUT_FRAMES if obs_size(v) == width]
-    return f'v{known[0]}' if known else f'of {width} values a robot (no released layout)'
+    if 'layout_version' in data:
+        return int(data['layout_version']), width
+    return version_of_size(width), width
 
 
 def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None) -> TrainResult:
@@ -235,10 +234,11 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
             data = torch.load(ckpt, weights_only=True)
         except Exception as exc:  # torch raises pickle's, zip's and its own errors here
             raise ValueError(f'{ckpt} is not a readable checkpoint: {exc}') from exc
-        layout = _checkpoint_layout(data)
-        if layout != f'v{LAYOUT_VERSION}':
+        layout, width = _checkpoint_layout(data)
+        if layout != LAYOUT_VERSION:
+            made = f'v{layout}' if layout is not None else f'of {width} values a robot'
             raise ValueError(
-                f'{ckpt} was made with observation layout {layout}, this code builds '
+                f'{ckpt} was made with observation layout {made}, this code builds '
                 f'v{LAYOUT_VERSION}: its replay buffer and networks do not fit; start a new run'
             )
         saved = TrainConfig.from_dict(data['config'])

@@ -69,6 +69,14 @@ def obs_size(layout_version: int) -> int:
     return LAYOUT_FRAMES[layout_version] * FRAME_SIZE
 
 
+def version_of_size(width: int) -> int | None:
+    """The released layout version whose observations hold ``width`` values; None if none does."""
+    for version, frames in LAYOUT_FRAMES.items():
+        if frames * FRAME_SIZE == width:
+            return version
+    return None
+
+
 def reads(policy_layout: object, observation_layout: object) -> TypeGuard[int]:
     """Whether a policy of one layout version can run on observations of another.
 
@@ -334,7 +342,7 @@ def observation_for(obs: FloatArray, layout_version: int) -> FloatArray:
         ValueError: an unknown layout, or ``obs`` holds fewer frames than it needs.
     """
     n = obs_size(layout_version)
-    if obs.shape[-1] not in {obs_size(v) for v in LAYOUT_FRAMES} or obs.shape[-1] < n:
+    if version_of_size(obs.shape[-1]) is None or obs.shape[-1] < n:
         raise ValueError(
             f'{obs.shape[-1]} values are not an observation that holds layout v{layout_version}'
         )

@@ -32,6 +32,7 @@ def test_sizes_add_up() -> None:
     assert [lay.obs_size(v) for v in (1, 3)] == [72, OBS_SIZE]
     with pytest.raises(ValueError, match=r'unknown observation layout v2 \(known: v1, v3\)'):
         lay.obs_size(2)
+    assert [lay.version_of_size(w) for w in (72, OBS_SIZE, 100, 0)] == [1, 3, None, None]
     # (policy's layout, observation's layout): older policies run on newer observations only
     assert [lay.reads(p, o) for p, o in ((1, 1), (1, 3), (3, 3), (3, 1))] == [1, 1, 1, 0]
     assert not any(lay.reads(p, o) for p, o in ((2, 3), (1, 2), ('1', 3), (True, 3), (None, 3)))
