@@ -198,17 +198,21 @@ def _checkpoint(
     os.replace(tmp, path)  # a run killed mid-write keeps the previous checkpoint
 
 
-def _checkpoint_layout(data: dict[str, Any]) -> tuple[int | None, int]:
-    """The observation layout version a checkpoint was made with, and its observation width.
+def _buffer_width(data: dict[str, Any]) -> int:
+    """Values a robot in the observations of a checkpoint's replay buffer."""
+    return int(data['buffer']['obs'].shape[-1])
+
+
+def _checkpoint_layout(data: dict[str, Any]) -> int | None:
+    """The observation layout version a checkpoint was made with; None if no released one.
 
     Checkpoints written before they recorded the version (all of layout v1, and the first
     layout-v3 runs, trained in the experiment branch) are judged by the width of their replay
-    buffer's observations. The version is None where that width is no released layout's.
+    buffer's observations.
     """
-    width = int(data['buffer']['obs'].shape[-1])
     if 'layout_version' in data:
-        return int(data['layout_version']), width
-    return version_of_size(width), width
+        return int(data['layout_version'])
+    return version_of_size(_buffer_width(data))
 
 
 def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None) -> TrainResult:
@@ -234,9 +238,9 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
             data = torch.load(ckpt, weights_only=True)
         except Exception as exc:  # torch raises pickle's, zip's and its own errors here
             raise ValueError(f'{ckpt} is not a readable checkpoint: {exc}') from exc
-        layout, width = _checkpoint_layout(data)
+        layout = _checkpoint_layout(data)
         if layout != LAYOUT_VERSION:
-            made = f'v{layout}' if layout is not None else f'of {width} values a robot'
+            made = f'of {_buffer_width(data)} values a robot' if layout is None else f'v{layout}'
             raise ValueError(
                 f'{ckpt} was made with observation layout {made}, this code builds '
                 f'v{LAYOUT_VERSION}: its replay buffer and networks do not fit; start a new run'
