@@ -71,10 +71,7 @@ def obs_size(layout_version: int) -> int:
 
 def version_of_size(width: int) -> int | None:
     """The released layout version whose observations hold ``width`` values; None if none does."""
-    for version, frames in LAYOUT_FRAMES.items():
-        if frames * FRAME_SIZE == width:
-            return version
-    return None
+    return next((v for v in LAYOUT_FRAMES if obs_size(v) == width), None)
 
 
 def reads(policy_layout: object, observation_layout: object) -> TypeGuard[int]:
