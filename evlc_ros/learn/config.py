@@ -27,6 +27,9 @@ class TrainConfig:
     Attributes:
         mode: communication mode.
         vlc_reward: VLC reward per received message (event-VLC only; 0 = ablation without it).
+        vlc_fade: training episodes over which vlc_reward falls linearly to 0, counted from
+            episode 0 so that a resume continues the schedule (0 = constant, the paper's).
+            Evaluation is the same either way (landmarks in sight).
         critic: 'predictive' (the paper's f + C) or 'mlp' (ablation: C alone).
         credit: the training reward of each robot: 'team' (the env's: the team penalty, the
             same for all) or 'difference' (the team penalty's difference reward: what the
@@ -82,6 +85,7 @@ class TrainConfig:
 
     mode: str = Mode.EVENT_VLC.value
     vlc_reward: float = 0.1
+    vlc_fade: int = 0
     critic: str = 'predictive'
     credit: str = 'team'
     redundant_penalty: float = 0.0
@@ -140,6 +144,8 @@ class TrainConfig:
         for name in ('actor_layers', 'critic_layers', 'f_layers'):
             if getattr(self, name) < 2:
                 raise ValueError(f'{name} must be >= 2 (input and output layers)')
+        if self.vlc_fade < 0:
+            raise ValueError('vlc_fade must be >= 0')
         if self.redundant_penalty < 0.0:
             raise ValueError('redundant_penalty must be >= 0')
         if self.bc_weight < 0.0 or self.bc_fade <= 0.0:

@@ -103,11 +103,18 @@ def numpy_policy(actor: torch.nn.Module, mode: Mode | str) -> SwingPolicy:
     return SwingPolicy([layers], {'mode': Mode(mode).value, 'layout_version': LAYOUT_VERSION})
 
 
-def env_config(cfg: TrainConfig) -> SwingConfig:
-    """The env configuration of a training run."""
+def vlc_weight(cfg: TrainConfig, episode: int) -> float:
+    """The VLC reward per message paid in a run's training episodes from ``episode`` on."""
+    if cfg.vlc_fade == 0:
+        return cfg.vlc_reward
+    return cfg.vlc_reward * max(0.0, 1.0 - episode / cfg.vlc_fade)
+
+
+def env_config(cfg: TrainConfig, episode: int = 0) -> SwingConfig:
+    """The env configuration of a training run at ``episode`` (it sets the VLC reward)."""
     return SwingConfig(
         mode=Mode(cfg.mode),
-        vlc_reward=cfg.vlc_reward,
+        vlc_reward=vlc_weight(cfg, episode),
         credit=cfg.credit,
         redundant_penalty=cfg.redundant_penalty,
     )
@@ -272,7 +279,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
     cfg.save_yaml(out / 'config.yaml')
     (out / 'command.txt').write_text((command or '') + '\n')
     log = _Logger(out, cfg.tensorboard, ep_done)
-    envs = [SimpleSwingEnv(config=env_config(cfg)) for _ in range(cfg.envs)]
+    envs = [SimpleSwingEnv(config=env_config(cfg, ep_done)) for _ in range(cfg.envs)]
     e = cfg.envs
     robot_ids = np.tile(np.arange(N_ROBOTS), e)
     onehots = torch.from_numpy(EYE[robot_ids])
@@ -290,6 +297,9 @@ def train(cfg: TrainConfig, *, resume: bool = False, command: str | None = None)
         noise = cfg.noise_start + (cfg.noise_end - cfg.noise_start) * frac
         agent.scale_lr(1.0 + (cfg.lr_end - 1.0) * frac)
         bc = cfg.bc_weight * max(0.0, 1.0 - frac / cfg.bc_fade)
+        if cfg.vlc_fade and envs[0].config.vlc_reward != vlc_weight(cfg, ep_done):
+            # Envs are cheap to make, and every episode starts with a seeded reset.
+            envs = [SimpleSwingEnv(config=env_config(cfg, ep_done)) for _ in range(cfg.envs)]
         obs_ep = np.zeros((e, STEPS + 1, N_ROBOTS, OBS_SIZE), dtype=np.float32)
         st_ep = np.zeros((e, STEPS + 1, envs[0].state_space.shape[0]), dtype=np.float32)
         act_ep = np.zeros((e, STEPS, N_ROBOTS), dtype=np.float32)

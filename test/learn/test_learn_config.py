@@ -95,3 +95,14 @@ def test_actor_average_is_checked() -> None:
         with pytest.raises(ValueError, match='actor_average'):
             TrainConfig(actor_average=bad)
     assert TrainConfig(actor_average=0.998).actor_average == 0.998
+
+
+def test_vlc_fade_schedule() -> None:
+    with pytest.raises(ValueError, match='vlc_fade'):
+        TrainConfig(vlc_fade=-1)
+    assert parse_config(['--vlc-fade', '5000']).vlc_fade == 5000
+    const = TrainConfig(vlc_reward=0.1)
+    assert [env_config(const, ep).vlc_reward for ep in (0, 9000)] == [0.1, 0.1]
+    faded = TrainConfig(vlc_reward=0.1, vlc_fade=4000)
+    got = [env_config(faded, ep).vlc_reward for ep in (0, 1000, 4000, 9000)]
+    assert got == pytest.approx([0.1, 0.075, 0.0, 0.0])
