@@ -315,3 +315,46 @@ def test_keeper_sweep_keeps_its_direction_to_the_end_stop() -> None:
             if before[k] >= 180.0:
                 assert a <= 0.0
         obs, *_ = env.step(acts)
+
+
+def test_roles_script_gives_each_robot_the_asked_id(tmp_path: Path) -> None:
+    import importlib.util
+    import json
+    import subprocess
+    import sys
+
+    from evlc_ros.learn.policy_file import SwingPolicy, load_policy
+    from evlc_ros.swing.harness import evaluate
+    from evlc_ros.swing.layout import LAYOUT_VERSION, OBS_SIZE
+
+    root = Path(__file__).resolve().parents[2]
+    spec = importlib.util.spec_from_file_location(
+        'swing_roles', root / 'scripts' / 'swing_roles.py'
+    )
+    assert spec is not None
+    assert spec.loader is not None
+    roles = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(roles)
+    # a policy that reads only the id: robot id k turns by tanh(k - 1)
+    w = np.zeros((1, OBS_SIZE + 3), dtype=np.float32)
+    w[0, OBS_SIZE:] = [-1.0, 0.0, 1.0]
+    pol = SwingPolicy(
+        [[(w, np.zeros(1, np.float32))]], {'mode': 'none', 'layout_version': LAYOUT_VERSION}
+    )
+    obs = {a: np.zeros(OBS_SIZE, np.float32) for a in ('robot_0', 'robot_1', 'robot_2')}
+    turns = {name: [float(t[0]) for t in roles.with_ids(pol, ids)(obs).values()]
+             for name, ids in roles.variants().items()}  # fmt: skip
+    t = float(np.tanh(1.0))
+    assert turns['own'] == pytest.approx([-t, 0.0, t])
+    assert turns['shifted'] == pytest.approx([0.0, t, -t])
+    assert turns['all 2'] == pytest.approx([t, t, t])
+    # the script's 'own' row is the policy's own harness figure, to the last digit
+    out = tmp_path / 'roles.jsonl'
+    path = root / 'policies' / 'none.json'
+    cmd = [sys.executable, str(root / 'scripts' / 'swing_roles.py'), str(path),
+           '--episodes', '20', '--seed', '5000000', '--json', str(out)]  # fmt: skip
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [r['ids'] for r in rows] == list(roles.variants())
+    assert rows[0]['rate_mean'] == evaluate(load_policy(path), 'none', 20, 5_000_000).rate_mean
