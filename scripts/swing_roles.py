@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from evlc_ros.learn.policy_file import SwingPolicy, load_policy  # noqa: E402
 from evlc_ros.swing.env import AGENTS  # noqa: E402
 from evlc_ros.swing.harness import EVAL_SEED, evaluate  # noqa: E402
-from evlc_ros.swing.layout import N_ROBOTS, Mode  # noqa: E402
+from evlc_ros.swing.layout import N_ROBOTS  # noqa: E402
 
 FloatArray = npt.NDArray[np.float32]
 HarnessPolicy = Callable[[Mapping[str, FloatArray]], dict[str, FloatArray]]
@@ -47,17 +47,18 @@ def with_ids(policy: SwingPolicy, ids: Sequence[int]) -> HarnessPolicy:
     """A harness policy that gives robot k the id ``ids[k]``."""
 
     def act(obs: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
-        turns = policy.act_batch(np.stack([obs[a] for a in AGENTS]), list(ids))
+        turns = policy.act_batch(np.stack([obs[a] for a in AGENTS]), ids)
         return {a: np.array([turns[k]], dtype=np.float32) for k, a in enumerate(AGENTS)}
 
     return act
 
 
-def variants() -> dict[str, list[int]]:
-    """The id assignments played, by name."""
-    out = {'own': list(range(N_ROBOTS)), 'shifted': [(k + 1) % N_ROBOTS for k in range(N_ROBOTS)]}
-    out.update({f'all {k}': [k] * N_ROBOTS for k in range(N_ROBOTS)})
-    return out
+#: The id assignments played, by name: robot k gets id ``VARIANTS[name][k]``.
+VARIANTS: dict[str, list[int]] = {
+    'own': list(range(N_ROBOTS)),
+    'shifted': [(k + 1) % N_ROBOTS for k in range(N_ROBOTS)],
+    **{f'all {k}': [k] * N_ROBOTS for k in range(N_ROBOTS)},
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -67,16 +68,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('--episodes', type=int, default=2000)
     ap.add_argument('--seed', type=int, default=EVAL_SEED)
     ap.add_argument('--json', help='also write the figures here')
+    ap.add_argument('--no-progress', action='store_true', help='no progress bars')
     args = ap.parse_args(argv)
     rows = []
-    print('| policy | mode | ' + ' | '.join(variants()) + ' |')
-    print('|---|---|' + '---|' * len(variants()))
+    print('| policy | mode | ' + ' | '.join(VARIANTS) + ' |')
+    print('|---|---|' + '---|' * len(VARIANTS))
     for path in args.policies:
         policy = load_policy(path)
-        mode = Mode(policy.metadata['mode'])
+        mode = policy.mode
         cells = []
-        for name, ids in variants().items():
-            res = evaluate(with_ids(policy, ids), mode, args.episodes, args.seed)
+        for name, ids in VARIANTS.items():
+            bar = False if args.no_progress else f'{Path(path).stem}, ids {name}'
+            res = evaluate(with_ids(policy, ids), mode, args.episodes, args.seed, bar)
             rows.append({'policy': path, 'mode': mode.value, 'ids': name,
                          'rate_mean': res.rate_mean, 'rate_se': res.rate_se})  # fmt: skip
             cells.append(f'{100 * res.rate_mean:.2f} ± {100 * res.rate_se:.2f}')

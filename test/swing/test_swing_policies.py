@@ -343,7 +343,7 @@ def test_roles_script_gives_each_robot_the_asked_id(tmp_path: Path) -> None:
     )
     obs = {a: np.zeros(OBS_SIZE, np.float32) for a in ('robot_0', 'robot_1', 'robot_2')}
     turns = {name: [float(t[0]) for t in roles.with_ids(pol, ids)(obs).values()]
-             for name, ids in roles.variants().items()}  # fmt: skip
+             for name, ids in roles.VARIANTS.items()}  # fmt: skip
     t = float(np.tanh(1.0))
     assert turns['own'] == pytest.approx([-t, 0.0, t])
     assert turns['shifted'] == pytest.approx([0.0, t, -t])
@@ -351,10 +351,10 @@ def test_roles_script_gives_each_robot_the_asked_id(tmp_path: Path) -> None:
     # the script's 'own' row is the policy's own harness figure, to the last digit
     out = tmp_path / 'roles.jsonl'
     path = root / 'policies' / 'none.json'
-    cmd = [sys.executable, str(root / 'scripts' / 'swing_roles.py'), str(path),
-           '--episodes', '20', '--seed', '5000000', '--json', str(out)]  # fmt: skip
+    cmd = [sys.executable, str(root / 'scripts' / 'swing_roles.py'), str(path), '--episodes',
+           '20', '--seed', '5000000', '--json', str(out), '--no-progress']  # fmt: skip
     res = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
     assert res.returncode == 0, res.stdout + res.stderr
     rows = [json.loads(line) for line in out.read_text().splitlines()]
-    assert [r['ids'] for r in rows] == list(roles.variants())
+    assert [r['ids'] for r in rows] == list(roles.VARIANTS)
     assert rows[0]['rate_mean'] == evaluate(load_policy(path), 'none', 20, 5_000_000).rate_mean
