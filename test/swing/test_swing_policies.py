@@ -10,9 +10,9 @@ import pytest
 from PIL import Image
 
 from evlc_ros.swing import geometry as geo
-from evlc_ros.swing.env import SimpleSwingEnv, SwingConfig, unpack_state
+from evlc_ros.swing.env import AGENTS, SimpleSwingEnv, SwingConfig, unpack_state
 from evlc_ros.swing.harness import benchmark, evaluate, format_table, plot_results, run_episode
-from evlc_ros.swing.layout import Mode, quantize_angle
+from evlc_ros.swing.layout import LAYOUT_VERSION, N_ROBOTS, OBS_SIZE, Mode, quantize_angle
 from evlc_ros.swing.oracle import OraclePolicy, plan_episode
 from evlc_ros.swing.policies import (
     KeeperSweepPolicy,
@@ -324,8 +324,6 @@ def test_roles_script_gives_each_robot_the_asked_id(tmp_path: Path) -> None:
     import sys
 
     from evlc_ros.learn.policy_file import SwingPolicy, load_policy
-    from evlc_ros.swing.harness import evaluate
-    from evlc_ros.swing.layout import LAYOUT_VERSION, OBS_SIZE
 
     root = Path(__file__).resolve().parents[2]
     spec = importlib.util.spec_from_file_location(
@@ -336,12 +334,12 @@ def test_roles_script_gives_each_robot_the_asked_id(tmp_path: Path) -> None:
     roles = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(roles)
     # a policy that reads only the id: robot id k turns by tanh(k - 1)
-    w = np.zeros((1, OBS_SIZE + 3), dtype=np.float32)
+    w = np.zeros((1, OBS_SIZE + N_ROBOTS), dtype=np.float32)
     w[0, OBS_SIZE:] = [-1.0, 0.0, 1.0]
     pol = SwingPolicy(
         [[(w, np.zeros(1, np.float32))]], {'mode': 'none', 'layout_version': LAYOUT_VERSION}
     )
-    obs = {a: np.zeros(OBS_SIZE, np.float32) for a in ('robot_0', 'robot_1', 'robot_2')}
+    obs = {a: np.zeros(OBS_SIZE, np.float32) for a in AGENTS}
     turns = {name: [float(t[0]) for t in roles.with_ids(pol, ids)(obs).values()]
              for name, ids in roles.VARIANTS.items()}  # fmt: skip
     t = float(np.tanh(1.0))
