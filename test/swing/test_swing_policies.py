@@ -232,8 +232,6 @@ def test_misses_script_counts_add_up(tmp_path: Path) -> None:
     import subprocess
     import sys
 
-    from evlc_ros.swing.env import SimpleSwingEnv, SwingConfig
-
     root = Path(__file__).resolve().parents[2]
     out = tmp_path / 'misses.json'
     episodes, seed = 30, 5_000_000
